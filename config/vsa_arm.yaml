@@ -1,0 +1,51 @@
+# vsa_arm parameters. A ROS 2 params file:
+#   ros2 run vsa_arm decoupler --ros-args --params-file config/vsa_arm.yaml
+# and the model source for offline use (vsa_arm_control.config).
+# SI units throughout; floats are written as floats (ROS parameter types are strict).
+# Values marked ASSUMPTION are not in the paper.
+
+/**:
+  ros__parameters:
+    model:
+      spring:                       # eq. 1, F = a dl^2 + b dl + c on dl >= 0
+        a: 48040.0                  # N/m^2 (paper prints 4.804 "N/cm^2")
+        b: 157.4                    # N/m   (paper: 1.574 N/cm)
+        c: 2.571                    # N     (preload at dl = 0)
+        max_tension: 2500.0         # N, actuator limit (section II.A)
+      actuator:                     # the same design on both joints
+        motor_pulley_radius: 0.02   # m, Rs (Table I)
+        joint_pulley_radius: 0.04   # m, RJ (Table I prints both radii as "R_s")
+        rotor_inertia: 6.79e-06     # kg m^2, J_m = 67.9 g cm^2 (Table I)
+        gear_ratio: 96.0            # Table I; J = 96^2 J_m = 0.0626 kg m^2 at the output
+        motor_damping: 0.02         # N m s/rad at the output shaft. ASSUMPTION
+        motor_torque_limit: 6.0     # N m at the output shaft. ASSUMPTION: RE-35
+                                    #   continuous ~0.09 N m x 96 x ~0.7 efficiency
+        theta_sum_max: 3.1          # rad, max theta1 + theta2 -> K max 10.03 N m/rad
+      upper_arm:                    # shoulder link, Table I
+        mass: 0.303                 # kg
+        length: 0.3                 # m (Table I prints "0.3 mm"; section IV.B gives 0.30 m)
+        com: 0.3                    # m, the paper's M = I + m L^2 puts the mass at L
+        inertia: 0.005              # kg m^2 about the centre of mass
+        damping: 0.04               # N m s/rad, D
+      forearm:                      # ASSUMPTION: not in the paper; uniform rod
+        mass: 0.2                   # kg
+        length: 0.25                # m
+        com: 0.125                  # m
+        inertia: 0.0010416666666666667  # kg m^2, m l^2 / 12
+        damping: 0.04               # N m s/rad. ASSUMPTION: same as the shoulder
+      gravity: 9.81                 # m/s^2
+
+/vsa_arm/decoupler:
+  ros__parameters:
+    joints: [shoulder, elbow]
+    rate: 500.0                     # Hz, decoupler update rate
+    command_timeout: 1.0            # s without a setpoint -> hold position
+    gravity_compensation: true      # feed the 2-link gravity torque forward
+    stiffness_policy: nearest       # nearest | reject (infeasible K requests)
+    max_position_rate: 2.0          # rad/s, slew limit on q_d
+    max_stiffness_rate: 10.0        # N m/rad/s, slew limit on K_d
+    position_correction_gain: 0.0   # 1/s, outer integral on q error (0 = off)
+    shoulder:
+      stiffness: 5.0                # N m/rad
+    elbow:
+      stiffness: 5.0                # N m/rad

@@ -1,0 +1,302 @@
+"""Antagonistic VSA joint model and planar 2-link gravity (pure, no rclpy).
+
+Implements paper section II as corrected in DESIGN.md section 2, in SI units:
+
+* spring force, eq. 1, with a slack extension below the fit region;
+* tendon stretch, eqs. 3-4; joint torque, eq. 8; motor load torques, eqs. 9-10;
+* joint stiffness, eq. 12, and equilibrium, eqs. 13-14;
+* gravity torques of the planar 2-link arm in the vertical plane
+  (q = 0 hangs straight down, positive q raises the link).
+
+Slack extension (the paper's fit holds only for stretch >= 0): below zero the
+force continues with the fit's slope at zero, b, from (0, c) down to 0 at
+stretch -c/b, and is 0 beyond. It is continuous, C1 at 0, monotone and never
+negative: a tendon can pull, never push.
+"""
+
+from dataclasses import dataclass, field, fields, replace
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+GRAVITY = 9.81  # m/s^2
+
+JOINTS = ('shoulder', 'elbow')
+MOTORS = ('shoulder_m1', 'shoulder_m2', 'elbow_m1', 'elbow_m2')
+
+
+@dataclass(frozen=True)
+class SpringParams:
+    """Eq. 1 fit F = a dl^2 + b dl + c (dl >= 0) and the tendon tension limit."""
+
+    a: float = 4.804e4          # N/m^2  (paper: 4.804 N/cm^2)
+    b: float = 157.4            # N/m    (paper: 1.574 N/cm)
+    c: float = 2.571            # N      (preload at dl = 0)
+    max_tension: float = 2500.0  # N, actuator limit (paper section II.A)
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """One antagonistic joint actuator: pulleys, motors, stiffness range."""
+
+    motor_pulley_radius: float = 0.020   # m, Rs (Table I)
+    joint_pulley_radius: float = 0.040   # m, RJ (Table I prints it as "R_s")
+    rotor_inertia: float = 67.9e-7       # kg m^2, J_m (67.9 g cm^2, Table I)
+    gear_ratio: float = 96.0             # output/rotor (Table I)
+    motor_damping: float = 0.02          # N m s/rad at the output shaft (ASSUMPTION)
+    motor_torque_limit: float = 6.0      # N m at the output shaft (ASSUMPTION)
+    theta_sum_max: float = 3.1           # rad, max theta1 + theta2 (DESIGN: ~3.1)
+
+    @property
+    def motor_inertia(self) -> float:
+        """Rotor inertia reflected to the output shaft, J = n^2 J_m [kg m^2]."""
+        return self.gear_ratio ** 2 * self.rotor_inertia
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """A rigid link: mass, length (joint to next joint), centre of mass, inertia."""
+
+    mass: float                 # kg
+    length: float               # m, joint axis to the next joint / tip
+    com: float                  # m, joint axis to the centre of mass
+    inertia: float              # kg m^2, about the centre of mass
+    damping: float = 0.04       # N m s/rad, joint viscous damping D
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """The whole 2-DOF arm: one spring law, one actuator design, two links."""
+
+    spring: SpringParams = field(default_factory=SpringParams)
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    # Shoulder link, Table I: the paper's M = I + m L^2 and G = m g L sin q put
+    # the mass at L = 0.30 m (Table I prints "0.3 mm").
+    upper_arm: LinkParams = field(default_factory=lambda: LinkParams(
+        mass=0.303, length=0.30, com=0.30, inertia=0.005, damping=0.04))
+    # Forearm: not in the paper (ASSUMPTION): 0.25 m, 0.2 kg uniform rod.
+    forearm: LinkParams = field(default_factory=lambda: LinkParams(
+        mass=0.2, length=0.25, com=0.125, inertia=0.2 * 0.25 ** 2 / 12.0, damping=0.04))
+    gravity: float = GRAVITY    # m/s^2 (set 0 for a horizontal arm)
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first field that is not physical."""
+        problems = validation_errors(self)
+        if problems:
+            raise ValueError('; '.join(problems))
+
+    @property
+    def stiffness_min(self) -> float:
+        """Stiffness with theta1 + theta2 = 0, eq. 12: 2 b RJ^2 [N m/rad]."""
+        return stiffness_from_sum(self, 0.0)
+
+    @property
+    def stiffness_max(self) -> float:
+        """Stiffness at the motor-angle-sum limit, eq. 12 [N m/rad]."""
+        return stiffness_from_sum(self, self.actuator.theta_sum_max)
+
+
+def validation_errors(params: ArmParams) -> list:
+    """All problems with the model parameters, as 'field: reason' strings."""
+    errors = []
+
+    def check(name, value, positive=True):
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            errors.append(f'{name}: must be a finite number, got {value!r}')
+        elif positive and value <= 0.0:
+            errors.append(f'{name}: must be > 0, got {value}')
+        elif not positive and value < 0.0:
+            errors.append(f'{name}: must be >= 0, got {value}')
+
+    for group, nonneg in (('spring', ()),
+                          ('actuator', ('motor_damping',)),
+                          ('upper_arm', ('damping', 'inertia', 'com')),
+                          ('forearm', ('damping', 'inertia', 'com', 'mass'))):
+        obj = getattr(params, group)
+        for f in fields(obj):
+            check(f'{group}.{f.name}', getattr(obj, f.name), positive=f.name not in nonneg)
+    check('gravity', params.gravity, positive=False)
+    s = params.spring
+    if not errors and s.max_tension <= s.c:
+        errors.append(f'spring.max_tension: must exceed the preload c = {s.c} N')
+    for link in ('upper_arm', 'forearm'):
+        lp = getattr(params, link)
+        if isinstance(lp.com, (int, float)) and isinstance(lp.length, (int, float)) \
+                and lp.com > lp.length:
+            errors.append(f'{link}.com: must be <= {link}.length ({lp.length} m), got {lp.com}')
+    return errors
+
+
+def with_overrides(params: ArmParams, flat: dict) -> ArmParams:
+    """Copy of params with dotted-name overrides, e.g. {'spring.a': 4.8e4}."""
+    groups = {}
+    top = {}
+    for name, value in flat.items():
+        group, _, key = name.partition('.')
+        if key:
+            groups.setdefault(group, {})[key] = value
+        else:
+            top[group] = value
+    for group, values in groups.items():
+        if not hasattr(params, group):
+            raise KeyError(f'unknown model parameter group {group!r}')
+        sub = getattr(params, group)
+        unknown = set(values) - {f.name for f in fields(sub)}
+        if unknown:
+            raise KeyError(f'unknown model parameters {sorted(group + "." + u for u in unknown)}')
+        top[group] = replace(sub, **{k: float(v) for k, v in values.items()})
+    return replace(params, **top)
+
+
+def flatten(params: ArmParams) -> dict:
+    """Dotted-name view of the parameters, the inverse of with_overrides."""
+    flat = {}
+    for f in fields(params):
+        value = getattr(params, f.name)
+        if hasattr(value, '__dataclass_fields__'):
+            for g in fields(value):
+                flat[f'{f.name}.{g.name}'] = float(getattr(value, g.name))
+        else:
+            flat[f.name] = float(value)
+    return flat
+
+
+# --- spring (eq. 1 with slack extension) -----------------------------------
+
+def spring_force(spring: SpringParams, stretch):
+    """Tendon tension F(dl) [N] for stretch dl [m]; eq. 1 for dl >= 0, slack below."""
+    dl = np.asarray(stretch, dtype=float)
+    taut = spring.a * dl * dl + spring.b * dl + spring.c
+    slack = np.maximum(spring.c + spring.b * dl, 0.0)
+    out = np.where(dl >= 0.0, taut, slack)
+    return out if out.ndim else float(out)
+
+
+def spring_slope(spring: SpringParams, stretch):
+    """dF/d(dl) [N/m]: 2 a dl + b taut, b in the slack ramp, 0 fully slack."""
+    dl = np.asarray(stretch, dtype=float)
+    out = np.where(dl >= 0.0, 2.0 * spring.a * dl + spring.b,
+                   np.where(dl > -spring.c / spring.b, spring.b, 0.0))
+    return out if out.ndim else float(out)
+
+
+def spring_stretch(spring: SpringParams, tension):
+    """Inverse of spring_force: stretch dl [m] giving tension F [N] (F >= 0).
+
+    F = 0 maps to -c/b, the start of the slack region (any shorter stretch also
+    gives 0).
+    """
+    f = np.asarray(tension, dtype=float)
+    if np.any(f < 0.0):
+        raise ValueError('tension must be >= 0 (a tendon cannot push)')
+    disc = spring.b ** 2 - 4.0 * spring.a * (spring.c - np.maximum(f, spring.c))
+    taut = (-spring.b + np.sqrt(disc)) / (2.0 * spring.a)
+    out = np.where(f >= spring.c, taut, (f - spring.c) / spring.b)
+    return out if out.ndim else float(out)
+
+
+def max_stretch(spring: SpringParams) -> float:
+    """Stretch at the tension limit [m]."""
+    return spring_stretch(spring, spring.max_tension)
+
+
+# --- one antagonistic joint (eqs. 3-14) ------------------------------------
+
+def tendon_stretch(actuator: ActuatorParams, q, theta1, theta2):
+    """Eqs. 3-4: (dl1, dl2) [m]; dl1 = Rs th1 - RJ q, dl2 = Rs th2 + RJ q."""
+    rs, rj = actuator.motor_pulley_radius, actuator.joint_pulley_radius
+    return rs * theta1 - rj * q, rs * theta2 + rj * q
+
+
+def tendon_tensions(params: ArmParams, q, theta1, theta2):
+    """(F1, F2) [N] at joint angle q and motor angles theta1, theta2 (eqs. 5-6)."""
+    dl1, dl2 = tendon_stretch(params.actuator, q, theta1, theta2)
+    return spring_force(params.spring, dl1), spring_force(params.spring, dl2)
+
+
+def joint_torque(params: ArmParams, q, theta1, theta2):
+    """Eq. 8: spring torque on the joint, tau_E = RJ (F1 - F2) [N m]."""
+    f1, f2 = tendon_tensions(params, q, theta1, theta2)
+    return params.actuator.joint_pulley_radius * (f1 - f2)
+
+
+def motor_load_torques(params: ArmParams, q, theta1, theta2):
+    """Eqs. 9-10: torque each spring puts on its motor shaft, Rs F_i [N m]."""
+    f1, f2 = tendon_tensions(params, q, theta1, theta2)
+    rs = params.actuator.motor_pulley_radius
+    return rs * f1, rs * f2
+
+
+def joint_stiffness(params: ArmParams, q, theta1, theta2):
+    """Exact local stiffness K = -d tau_E/dq = RJ^2 (F1' + F2') [N m/rad].
+
+    Equals eq. 12 wherever both tendons are taut; smaller where one is slack.
+    """
+    dl1, dl2 = tendon_stretch(params.actuator, q, theta1, theta2)
+    rj = params.actuator.joint_pulley_radius
+    return rj ** 2 * (spring_slope(params.spring, dl1) + spring_slope(params.spring, dl2))
+
+
+def stiffness_from_sum(params: ArmParams, theta_sum):
+    """Eq. 12: K = 2 a Rs RJ^2 (th1 + th2) + 2 b RJ^2 [N m/rad] (both taut)."""
+    s, act = params.spring, params.actuator
+    rj2 = act.joint_pulley_radius ** 2
+    return 2.0 * s.a * act.motor_pulley_radius * rj2 * theta_sum + 2.0 * s.b * rj2
+
+
+def sum_from_stiffness(params: ArmParams, stiffness):
+    """Inverse of eq. 12: th1 + th2 = (K - 2 b RJ^2) / (2 a Rs RJ^2) [rad]."""
+    s, act = params.spring, params.actuator
+    rj2 = act.joint_pulley_radius ** 2
+    return (stiffness - 2.0 * s.b * rj2) / (2.0 * s.a * act.motor_pulley_radius * rj2)
+
+
+def equilibrium_offset(params: ArmParams, theta1, theta2):
+    """Eq. 13: unloaded equilibrium q0 = Rs (th1 - th2) / (2 RJ) [rad]."""
+    act = params.actuator
+    return act.motor_pulley_radius * (theta1 - theta2) / (2.0 * act.joint_pulley_radius)
+
+
+def equilibrium(params: ArmParams, theta1: float, theta2: float, load_torque: float = 0.0):
+    """Joint angle q [rad] where tau_E(q) = load_torque, for fixed motor angles.
+
+    Eq. 14 (q0 - T/K) when both tendons are taut there; otherwise the exact
+    root of the monotone spring torque. Raises ValueError when the springs
+    cannot supply the load at all.
+    """
+    q0 = equilibrium_offset(params, theta1, theta2)
+    k = stiffness_from_sum(params, theta1 + theta2)
+    q = q0 - load_torque / k
+    dl1, dl2 = tendon_stretch(params.actuator, q, theta1, theta2)
+    if dl1 >= 0.0 and dl2 >= 0.0:
+        return q
+
+    def residual(qq):
+        return joint_torque(params, qq, theta1, theta2) - load_torque
+
+    # tau_E is non-increasing in q and saturates once a tendon is fully slack;
+    # bracket the root by widening around q0.
+    lo, hi = q0 - 1.0, q0 + 1.0
+    for _ in range(60):
+        if residual(lo) >= 0.0 >= residual(hi):
+            break
+        lo, hi = lo - (hi - lo), hi + (hi - lo)
+    else:
+        raise ValueError(f'the springs cannot supply a load of {load_torque} N m')
+    return brentq(residual, lo, hi, xtol=1e-14, rtol=1e-14)
+
+
+# --- planar 2-link arm -------------------------------------------------------
+
+def gravity_torques(params: ArmParams, q_shoulder, q_elbow):
+    """Gravity torque on each joint [N m], positive where gravity lowers the link.
+
+    q_shoulder is measured from straight down; q_elbow is relative to the upper
+    arm. These are the torques the springs must supply to hold the arm still:
+    G1 = g (m1 c1 + m2 l1) sin q1 + g m2 c2 sin(q1 + q2),  G2 = g m2 c2 sin(q1 + q2).
+    """
+    u, f, g = params.upper_arm, params.forearm, params.gravity
+    outer = g * f.mass * f.com * np.sin(q_shoulder + q_elbow)
+    shoulder = g * (u.mass * u.com + f.mass * u.length) * np.sin(q_shoulder) + outer
+    return np.array([shoulder, outer])

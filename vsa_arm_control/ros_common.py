@@ -1,0 +1,191 @@
+"""rclpy glue shared by the vsa_arm nodes: executor, main(), parameters, messages.
+
+Only conversion and wiring lives here; the physics and control are in the pure
+modules (model, decoupler, pid, vsa_arm_sim.plant).
+"""
+
+import math
+import os
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, \
+    SetParametersResult
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from .model import ArmParams, flatten, validation_errors, with_overrides
+
+EXECUTOR_ENV = 'VSA_ARM_EXECUTOR'
+
+MODEL_PARAMETER_DOCS = {
+    'spring.a': 'spring fit F = a dl^2 + b dl + c: a [N/m^2] (eq. 1)',
+    'spring.b': 'spring fit: b [N/m] (eq. 1)',
+    'spring.c': 'spring fit: c, the preload at dl = 0 [N] (eq. 1)',
+    'spring.max_tension': 'tendon tension limit [N]',
+    'actuator.motor_pulley_radius': 'motor pulley radius Rs [m]',
+    'actuator.joint_pulley_radius': 'joint pulley radius RJ [m]',
+    'actuator.rotor_inertia': 'motor rotor inertia J_m [kg m^2]',
+    'actuator.gear_ratio': 'gearbox ratio n (motor turns per output turn)',
+    'actuator.motor_damping': 'motor viscous damping at the output shaft [N m s/rad]',
+    'actuator.motor_torque_limit': 'motor torque limit at the output shaft [N m]',
+    'actuator.theta_sum_max': 'upper limit of theta1 + theta2 [rad] (sets K max, eq. 12)',
+    'upper_arm.mass': 'upper arm mass [kg]',
+    'upper_arm.length': 'upper arm length, shoulder to elbow [m]',
+    'upper_arm.com': 'upper arm centre of mass from the shoulder [m]',
+    'upper_arm.inertia': 'upper arm inertia about its centre of mass [kg m^2]',
+    'upper_arm.damping': 'shoulder joint viscous damping [N m s/rad]',
+    'forearm.mass': 'forearm mass [kg]',
+    'forearm.length': 'forearm length, elbow to tip [m]',
+    'forearm.com': 'forearm centre of mass from the elbow [m]',
+    'forearm.inertia': 'forearm inertia about its centre of mass [kg m^2]',
+    'forearm.damping': 'elbow joint viscous damping [N m s/rad]',
+    'gravity': 'gravitational acceleration [m/s^2]',
+}
+
+
+# --- executors and main() ----------------------------------------------------
+
+def make_executor(context=None, kind=None):
+    """The executor the suite runs on.
+
+    EventsExecutor by default (measured ~5x cheaper per callback than the
+    SingleThreadedExecutor on this rclpy); ``VSA_ARM_EXECUTOR=single`` or a
+    missing rclpy.experimental falls back. Never the MultiThreadedExecutor
+    (rclpy#1452: it collapses to ~15 Hz with a timer plus a subscription).
+    """
+    kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor(context=context)
+        except ImportError:
+            pass
+    elif kind != 'single':
+        raise ValueError(f'{EXECUTOR_ENV} must be "events" or "single", got {kind!r}')
+    return SingleThreadedExecutor(context=context)
+
+
+def spin_nodes(node_factories, args=None, executor_kind=None):
+    """Init rclpy, create the nodes, spin until Ctrl-C/SIGTERM, always shut down.
+
+    Each factory is called as ``factory(context=...)`` (a Node subclass works).
+    """
+    context = rclpy.context.Context()
+    rclpy.init(args=args, context=context)
+    nodes = []
+    executor = None
+    try:
+        nodes = [factory(context=context) for factory in node_factories]
+        executor = make_executor(context, executor_kind)
+        for node in nodes:
+            executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+# --- parameters --------------------------------------------------------------
+
+def descriptor(description, *, read_only=False, low=None, high=None, additional=None):
+    """ParameterDescriptor with an optional floating-point range."""
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if additional:
+        d.additional_constraints = additional
+    if low is not None and high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high))]
+    return d
+
+
+def declare_model_parameters(node, prefix='model') -> ArmParams:
+    """Declare the arm model as read-only ``model.*`` parameters; return it validated."""
+    defaults = flatten(ArmParams())
+    values = {}
+    for name, value in defaults.items():
+        full = f'{prefix}.{name}'
+        d = descriptor(MODEL_PARAMETER_DOCS.get(name, name), read_only=True)
+        d.type = ParameterType.PARAMETER_DOUBLE
+        node.declare_parameter(full, value, d)
+        values[name] = node.get_parameter(full).value
+    params = with_overrides(ArmParams(), values)
+    problems = validation_errors(params)
+    if problems:
+        raise ValueError(f'{node.get_name()}: invalid model parameters: ' + '; '.join(problems))
+    return params
+
+
+def on_own_parameters(node, owns, validate, apply):
+    """Wire the on-set/post-set pair for the parameters ``owns(name)`` accepts.
+
+    ``validate(changes) -> reason or None`` judges only our own parameters,
+    given {name: value} of what is being set; ``apply(changes)`` runs after
+    a successful set.
+    """
+    def on_set(parameters):
+        result = SetParametersResult(successful=True)
+        changes = {p.name: p.value for p in parameters if owns(p.name)}
+        if changes:
+            reason = validate(changes)
+            if reason:
+                result.successful = False
+                result.reason = reason
+        return result
+
+    def post_set(parameters):
+        changes = {p.name: p.value for p in parameters if owns(p.name)}
+        if changes:
+            apply(changes)
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
+
+
+# --- messages ----------------------------------------------------------------
+
+def joint_state(names, position=(), velocity=(), effort=(), stamp=None) -> JointState:
+    """A JointState with plain float lists."""
+    msg = JointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def float_array(values, label='') -> Float64MultiArray:
+    """A 1-D Float64MultiArray; ``label`` names the dimension (e.g. 'joints')."""
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in values]
+    if label:
+        msg.layout.dim = [MultiArrayDimension(label=label, size=len(msg.data),
+                                              stride=len(msg.data))]
+    return msg
+
+
+def named_values(names, values, known, field='position'):
+    """Map a JointState field to {name: value} for names in ``known``.
+
+    Raises ValueError naming the problem: length mismatch, unknown or repeated
+    names, non-finite values.
+    """
+    names = list(names)
+    values = list(values)
+    if len(values) != len(names):
+        raise ValueError(f'{field}: {len(values)} values for {len(names)} names')
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f'unknown names {unknown}; expected a subset of {list(known)}')
+    if len(set(names)) != len(names):
+        raise ValueError(f'repeated names in {names}')
+    bad = [n for n, v in zip(names, values) if not math.isfinite(v)]
+    if bad:
+        raise ValueError(f'{field}: non-finite value for {bad}')
+    return dict(zip(names, values))
