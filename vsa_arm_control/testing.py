@@ -74,11 +74,12 @@ class Probe(Node):
 class RosHarness:
     """Private context + executor + cleanup for in-process node tests."""
 
-    def __init__(self, domain_id=None, executor_kind=None):
+    def __init__(self, domain_id=None, executor_kind=None, args=None):
         self.domain_id = unique_domain_id() if domain_id is None else domain_id
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=self.domain_id)
+        # args: e.g. ['--ros-args', '--params-file', path] applies to every node here.
+        rclpy.init(args=args, context=self.context, domain_id=self.domain_id)
         self.executor = make_executor(self.context, executor_kind)
         self.nodes = []
 
