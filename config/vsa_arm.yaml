@@ -49,3 +49,79 @@
       stiffness: 5.0                # N m/rad
     elbow:
       stiffness: 5.0                # N m/rad
+
+/vsa_arm/shoulder_m1_pid:
+  ros__parameters:
+    motor: shoulder_m1
+    rate: 1000.0                    # Hz, timer rate if trigger = timer
+    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
+    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
+    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
+      p: 150.0                      # N m/rad
+      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
+      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
+      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
+      i_clamp_min: -3.0
+      u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
+      u_clamp_min: -6.0
+      antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
+      tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
+      derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
+      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+
+/vsa_arm/shoulder_m2_pid:
+  ros__parameters:
+    motor: shoulder_m2
+    rate: 1000.0                    # Hz, timer rate if trigger = timer
+    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
+    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
+    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
+      p: 150.0                      # N m/rad
+      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
+      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
+      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
+      i_clamp_min: -3.0
+      u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
+      u_clamp_min: -6.0
+      antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
+      tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
+      derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
+      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+
+/vsa_arm/elbow_m1_pid:
+  ros__parameters:
+    motor: elbow_m1
+    rate: 1000.0                    # Hz, timer rate if trigger = timer
+    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
+    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
+    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
+      p: 150.0                      # N m/rad
+      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
+      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
+      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
+      i_clamp_min: -3.0
+      u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
+      u_clamp_min: -6.0
+      antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
+      tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
+      derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
+      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+
+/vsa_arm/elbow_m2_pid:
+  ros__parameters:
+    motor: elbow_m2
+    rate: 1000.0                    # Hz, timer rate if trigger = timer
+    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
+    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
+    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
+      p: 150.0                      # N m/rad
+      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
+      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
+      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
+      i_clamp_min: -3.0
+      u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
+      u_clamp_min: -6.0
+      antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
+      tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
+      derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
+      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d

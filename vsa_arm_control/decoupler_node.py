@@ -33,8 +33,8 @@ THROTTLE_S = 1.0
 class DecouplerNode(Node):
     """Joint position + stiffness setpoints in, four motor angle setpoints out."""
 
-    def __init__(self, context=None, **kwargs):
-        super().__init__('decoupler', context=context, **kwargs)
+    def __init__(self, node_name='decoupler', *, context=None, **kwargs):
+        super().__init__(node_name, context=context, **kwargs)
         self.model = declare_model_parameters(self)
         self.joints = list(self.declare_parameter(
             'joints', ['shoulder', 'elbow'],

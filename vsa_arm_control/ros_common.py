@@ -6,6 +6,7 @@ modules (model, decoupler, pid, vsa_arm_sim.plant).
 
 import math
 import os
+import signal
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -69,10 +70,16 @@ def make_executor(context=None, kind=None):
 def spin_nodes(node_factories, args=None, executor_kind=None):
     """Init rclpy, create the nodes, spin until Ctrl-C/SIGTERM, always shut down.
 
-    Each factory is called as ``factory(context=...)`` (a Node subclass works).
+    Uses the default context, so rclpy's SIGINT and SIGTERM handlers shut it
+    down and spin() returns through ExternalShutdownException. Each factory is
+    called as ``factory(context=...)`` (a Node subclass works).
     """
-    context = rclpy.context.Context()
-    rclpy.init(args=args, context=context)
+    # rclpy's handlers shut the context down on SIGINT/SIGTERM and then chain to
+    # the previous handler: make that a no-op, so no KeyboardInterrupt lands in
+    # the middle of a callback and the loop below ends cleanly.
+    signal.signal(signal.SIGINT, lambda *_: None)
+    rclpy.init(args=args)
+    context = rclpy.get_default_context()
     nodes = []
     executor = None
     try:
@@ -80,7 +87,12 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         executor = make_executor(context, executor_kind)
         for node in nodes:
             executor.add_node(node)
-        executor.spin()
+        # A bounded spin_once loop, not executor.spin(): this rclpy's
+        # EventsExecutor.spin() runs no callbacks in a console-script process and
+        # ignores SIGINT, while spin_once() runs at full rate and lets the
+        # signal handlers end the loop (measured: 1 kHz timer, 2614 calls in 2.6 s).
+        while context.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

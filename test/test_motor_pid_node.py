@@ -1,0 +1,252 @@
+"""The motor_pid node in-process with real rclpy (vsa_arm_control.motor_pid_node).
+
+Pins: each motor_command equals what the pure PID predicts from the same
+setpoint/state samples (dt from the motor_states stamps), and ~/pid_state
+carries its terms in PID_STATE_FIELDS order; gains changed through the
+parameter service take effect mid-run; a bad gain set is rejected with a
+reason and nothing changes (also atomically, as a whole); zero torque before
+the first setpoint; stale motor state -> zero torque and integrator reset;
+stale setpoint -> hold the last setpoint without velocity feed-forward; bad
+input is rejected and the last good input stays; the timer trigger.
+
+Lockstep, no timing assertions: each state carries a unique stamp and the
+test waits for the command stamped with it.
+"""
+
+import math
+
+from numpy.testing import assert_allclose
+import pytest
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from vsa_arm_control.motor_pid_node import PID_STATE_FIELDS, MotorPidNode
+from vsa_arm_control.pid import Gains, Pid, gains_with
+from vsa_arm_control.ros_common import joint_state
+
+MOTORS = ['shoulder_m1', 'shoulder_m2', 'elbow_m1', 'elbow_m2']
+MOTOR = 'elbow_m1'                      # not the default, so the name is really used
+NODE = f'/vsa_arm/{MOTOR}_pid'
+T0_NS = 1_000_000_000_000             # 1000 s: a clearly non-zero stamp
+DT_NS = 1_000_000                     # 1 ms, the sim's step
+
+
+class Rig:
+    """A motor_pid node, a probe and lockstep helpers."""
+
+    def __init__(self, ros, **parameters):
+        overrides = {'motor': MOTOR, 'state_timeout': 30.0, 'setpoint_timeout': 30.0}
+        overrides.update(parameters)
+        self.ros = ros
+        self.node = ros.add(MotorPidNode, node_name=f'{MOTOR}_pid', namespace='/vsa_arm',
+                            parameter_overrides=[Parameter(k, value=v)
+                                                 for k, v in overrides.items()])
+        self.probe = ros.probe()
+        self.commands = self.probe.listen('motor_command', JointState)
+        self.pid_states = self.probe.listen(f'{MOTOR}_pid/pid_state', Float64MultiArray)
+        self.setpoint_pub = self.probe.publisher('motor_setpoint', JointState)
+        self.state_pub = self.probe.publisher('motor_states', JointState)
+        ros.wait_for_subscribers(self.setpoint_pub)
+        ros.wait_for_subscribers(self.state_pub)
+        ros.wait_for_publishers(self.probe, '/vsa_arm/motor_command')
+        assert ros.spin_until(lambda: self.node.state_pub.get_subscription_count() > 0)
+        self.k = 0
+
+    def send_setpoint(self, position, velocity=0.0, motors=MOTORS):
+        """Publish θ_d (own motor = position, others 0) and wait until the node has it."""
+        values = [position if m == MOTOR else 0.0 for m in motors]
+        speeds = [velocity if m == MOTOR else 0.0 for m in motors]
+        self.setpoint_pub.publish(joint_state(motors, values, speeds))
+        assert self.ros.spin_until(lambda: self.node.setpoint == (position, velocity))
+
+    def stamp(self, k):
+        sec, nanosec = divmod(T0_NS + k * DT_NS, 1_000_000_000)
+        return sec, nanosec
+
+    def send_state(self, theta, theta_dot=None, names=MOTORS, wait=True):
+        """Publish sample k with θ (own motor) and return the command stamped with it."""
+        self.k += 1
+        sec, nanosec = self.stamp(self.k)
+        msg = joint_state(names, [theta if m == MOTOR else 0.0 for m in names],
+                          [] if theta_dot is None else
+                          [theta_dot if m == MOTOR else 0.0 for m in names])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        self.state_pub.publish(msg)
+        if not wait:
+            return None
+        return self.wait_command((sec, nanosec))
+
+    def wait_command(self, stamp):
+        def found():
+            for msg in reversed(self.commands):
+                if (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp:
+                    return msg
+            return None
+        msg = self.ros.spin_until(found)
+        assert msg is not None, f'no motor_command stamped {stamp}'
+        assert list(msg.name) == [MOTOR]
+        assert len(msg.effort) == 1
+        return msg.effort[0]
+
+    def latest_pid_state(self):
+        """~/pid_state of the last command (one is published with each command)."""
+        assert self.ros.spin_until(lambda: len(self.pid_states) >= len(self.commands))
+        return list(self.pid_states[-1].data)
+
+
+TRAJECTORY = [(0.00, 0.0), (0.01, 0.5), (0.03, 1.0), (0.06, 1.2), (0.08, 0.6),
+              (0.09, 0.2), (0.095, 0.0), (0.10, -0.1)]
+
+
+def test_commands_match_the_pure_pid_and_gains_change_mid_run(ros):
+    rig = Rig(ros)
+    mirror = Pid(Gains())
+    assert rig.send_state(0.0, 0.0) == 0.0           # no setpoint yet: zero torque
+    rig.send_setpoint(0.2, 0.4)
+    dt = DT_NS * 1e-9
+    for n, (theta, theta_dot) in enumerate(TRAJECTORY):
+        expected = mirror.update(0.2, theta, dt, 0.4, theta_dot)
+        assert_allclose(rig.send_state(theta, theta_dot), expected, rtol=1e-12, atol=1e-12)
+    state = rig.latest_pid_state()
+    assert_allclose(state, list(mirror.terms), rtol=1e-12, atol=1e-12)
+    assert len(state) == len(PID_STATE_FIELDS)
+
+    results = ros.set_parameters(NODE, {'gains.p': 80.0, 'gains.d': 3.0,
+                                        'gains.antiwindup_strategy': 'back_calculation'})
+    assert all(r.successful for r in results), [r.reason for r in results]
+    mirror.set_gains(gains_with(mirror.gains, {'p': 80.0, 'd': 3.0,
+                                               'antiwindup_strategy': 'back_calculation'}))
+    for theta, theta_dot in TRAJECTORY:
+        expected = mirror.update(0.2, theta, dt, 0.4, theta_dot)
+        assert_allclose(rig.send_state(theta, theta_dot), expected, rtol=1e-12, atol=1e-12)
+    # without a measured velocity the node differentiates θ (filtered), like the PID
+    for theta, _ in TRAJECTORY:
+        expected = mirror.update(0.2, theta, dt, 0.4, None)
+        assert_allclose(rig.send_state(theta), expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize('changes, reason', [
+    ({'gains.i_clamp_min': 0.5}, 'i_clamp_min'),          # descriptor range: <= 0
+    ({'gains.antiwindup_strategy': 'bogus'}, 'antiwindup_strategy: must be one of'),
+    ({'gains.p': -1.0}, 'gains.p'),
+    ({'gains.d': 'stiff'}, 'Wrong parameter type'),      # rclpy's own type check
+])
+def test_bad_gains_are_rejected_and_nothing_changes(ros, changes, reason):
+    rig = Rig(ros)
+    names = [f'gains.{n}' for n in Gains.__dataclass_fields__]
+    before = ros.get_parameters(NODE, names)
+    results = ros.set_parameters(NODE, changes)
+    assert not results[0].successful
+    assert reason in results[0].reason, results[0].reason
+    assert ros.get_parameters(NODE, names) == before
+    assert rig.node.pid.gains == Gains()
+    rig.send_setpoint(0.1)
+    assert_allclose(rig.send_state(0.0, 0.0), Pid(Gains()).update(0.1, 0.0, 1e-3, 0.0, 0.0),
+                    rtol=1e-12)
+
+
+def test_atomic_gain_set_is_validated_as_a_whole(ros):
+    rig = Rig(ros)
+    names = ['gains.p', 'gains.u_clamp_max', 'gains.u_clamp_min',
+             'gains.tracking_time_constant']
+    ok = _set_atomically(ros, {'gains.u_clamp_max': 4.0, 'gains.u_clamp_min': -2.0})
+    assert ok.successful, ok.reason
+    assert rig.node.pid.gains.u_clamp_max == 4.0 and rig.node.pid.gains.u_clamp_min == -2.0
+    before = ros.get_parameters(NODE, names)
+    # each value passes its own range; together the output clamp is empty
+    bad = _set_atomically(ros, {'gains.u_clamp_max': 0.0, 'gains.u_clamp_min': 0.0})
+    assert not bad.successful and 'u_clamp_min < u_clamp_max' in bad.reason, bad.reason
+    # one good, one bad: neither is applied
+    bad = _set_atomically(ros, {'gains.p': 10.0, 'gains.tracking_time_constant': -1.0})
+    assert not bad.successful and 'tracking_time_constant' in bad.reason, bad.reason
+    assert ros.get_parameters(NODE, names) == before
+    assert rig.node.pid.gains.p == Gains().p
+
+
+def _set_atomically(ros, values):
+    client_node = ros.add(Node, node_name='atomic_client')
+    client = client_node.create_client(SetParametersAtomically,
+                                       f'{NODE}/set_parameters_atomically')
+    assert ros.spin_until(client.service_is_ready)
+    request = SetParametersAtomically.Request()
+    request.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    future = client.call_async(request)
+    assert ros.spin_until(future.done)
+    return future.result().result
+
+
+def test_stale_state_gives_zero_torque_and_resets_the_integrator(ros):
+    rig = Rig(ros)                                    # state_timeout 30 s while we run
+    rig.send_setpoint(0.01)                           # p e = 1.5 N m: not saturated
+    for _ in range(3):
+        assert rig.send_state(0.0, 0.0) > 0.0
+    assert rig.node.pid.i_term > 0.0
+    count = len(rig.commands)
+    # no more states, and a short timeout: the watchdog publishes zero torque
+    assert ros.set_parameters(NODE, {'state_timeout': 0.05})[0].successful
+    assert ros.spin_until(lambda: any(m.effort[0] == 0.0 for m in rig.commands[count:]))
+    assert rig.node.pid.i_term == 0.0
+    assert rig.latest_pid_state() == [0.0] * len(PID_STATE_FIELDS)
+    # fresh state again: a fresh PID (integrator empty, nominal first dt)
+    expected = Pid(Gains()).update(0.01, 0.0, 1e-3, 0.0, 0.0)
+    assert_allclose(rig.send_state(0.0, 0.0), expected, rtol=1e-12)
+
+
+def test_stale_setpoint_holds_the_last_setpoint_without_feedforward(ros):
+    rig = Rig(ros, setpoint_timeout=0.05)
+    rig.send_setpoint(0.3, 2.0)
+    clock = rig.node.get_clock()
+    start = clock.now()
+    # let the setpoint age past the timeout (a lower bound, not a timed assertion)
+    assert ros.spin_until(lambda: (clock.now() - start).nanoseconds > 0.1e9)
+    expected = Pid(Gains()).update(0.3, 0.1, 1e-3, 0.0, 0.0)     # theta_dot_d dropped
+    assert_allclose(rig.send_state(0.1, 0.0), expected, rtol=1e-12)
+    assert expected != 0.0
+
+
+@pytest.mark.parametrize('topic, bad', [
+    ('motor_states', dict(theta=math.nan)),
+    ('motor_states', dict(names=['shoulder_m1', 'shoulder_m2'])),     # own motor missing
+    ('motor_setpoint', dict(position=math.nan)),
+    ('motor_setpoint', dict(motors=['shoulder_m1'])),                 # own motor missing
+    ('motor_setpoint', dict(lengths=True)),                           # 3 values, 4 names
+])
+def test_bad_input_is_rejected_and_the_last_good_input_stays(ros, topic, bad):
+    rig = Rig(ros)
+    rig.send_setpoint(0.2)
+    mirror = Pid(Gains())
+    assert_allclose(rig.send_state(0.05, 0.0), mirror.update(0.2, 0.05, 1e-3, 0.0, 0.0),
+                    rtol=1e-12)
+    if topic == 'motor_states':
+        rig.send_state(bad.get('theta', 0.5), 0.0, names=bad.get('names', MOTORS), wait=False)
+    elif 'lengths' in bad:
+        rig.setpoint_pub.publish(joint_state(MOTORS, [0.9, 0.9, 0.9]))
+    else:
+        motors = bad.get('motors', MOTORS)
+        rig.setpoint_pub.publish(joint_state(motors, [bad.get('position', 0.9)] * len(motors)))
+    assert ros.spin_until(lambda: rig.node.rejected_counts[topic] == 1)
+    assert rig.node.setpoint == (0.2, 0.0)
+    # the bad state produced no command; the next good one continues the same PID
+    # (its dt spans the rejected sample: two steps of the stamps)
+    dt = 2e-3 if topic == 'motor_states' else 1e-3
+    assert_allclose(rig.send_state(0.06, 0.0), mirror.update(0.2, 0.06, dt, 0.0, 0.0),
+                    rtol=1e-12)
+
+
+def test_timer_trigger_uses_the_newest_state(ros):
+    # i = 0 and a measured velocity: the output does not depend on the timer's dt
+    rig = Rig(ros, trigger='timer', **{'gains.i': 0.0})
+    rig.send_setpoint(0.2, 0.5)
+    rig.send_state(0.05, 0.1)
+    expected = Pid(gains_with(Gains(), {'i': 0.0})).update(0.2, 0.05, 1e-3, 0.5, 0.1)
+    assert_allclose(rig.wait_command(rig.stamp(rig.k)), expected, rtol=1e-12)
+
+
+def test_motor_parameter_is_read_only(ros):
+    rig = Rig(ros)
+    results = ros.set_parameters(NODE, {'motor': 'shoulder_m1'})
+    assert not results[0].successful
+    assert rig.node.motor == MOTOR

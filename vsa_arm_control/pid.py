@@ -1,0 +1,271 @@
+"""Motor position PID with anti-windup (pure, no rclpy; dt is an argument).
+
+The control law, one sample of length dt [s] (k = this sample):
+
+    e_k   = theta_d - theta                                  error [rad]
+    P_k   = p e_k                                            [N m]
+    D_k   = -d v_k                                           [N m]
+    F_k   = k_v theta_dot_d                                  velocity feed-forward [N m]
+    u*_k  = P_k + I_k + D_k + F_k                            unsaturated output [N m]
+    u_k   = clamp(u*_k, u_min, u_max)                        output, the motor torque [N m]
+    I_k+1 = clamp(I_k + i e_k dt + AW_k, i_min, i_max)       integral term [N m]
+
+* Derivative on measurement: v_k is the measured velocity when given, else
+  the first-order filtered difference of theta (backward Euler, time
+  constant tau):  v_k = v_k-1 + dt/(tau + dt) ((theta_k - theta_k-1)/dt - v_k-1).
+  A setpoint step therefore never kicks the D term. The damping on the
+  velocity error, d (theta_dot_d - theta_dot), is recovered with k_v = d.
+* The integrator state is the integral *term* I [N m] (as control_toolbox),
+  so changing i at runtime does not bump the output; the integral clamp
+  [i_min, i_max] bounds that term.
+* Anti-windup AW_k (Astrom & Hagglund, Advanced PID Control, 2006, "windup"):
+    none                     AW = 0 (only the integral clamp bounds I);
+    back_calculation         AW = min(dt / T_t, 1) (u_k - u*_k), T_t the tracking
+                             time constant (0 = automatic: sqrt(d/i), or p/i
+                             without d, as control_toolbox); the min() keeps
+                             the correction from overshooting when dt > T_t;
+    conditional_integration  the i e dt step is skipped while the output is
+                             saturated and e pushes further into saturation.
+* Bad input (dt <= 0, non-finite dt, setpoint, measurement or velocity):
+  the update is refused, the last output and all state are kept, and
+  ``rejected`` says why (control_toolbox returns NaN or throws instead).
+
+Where this goes beyond control_toolbox's Pid: derivative on measurement with
+a filter, velocity feed-forward, validated gains with a reason, refusal
+(not NaN) on bad input, bumpless reset, and the terms of every sample kept.
+"""
+
+from dataclasses import dataclass, fields, replace
+import math
+import numbers
+from typing import NamedTuple, Optional
+
+ANTIWINDUP_STRATEGIES = ('none', 'back_calculation', 'conditional_integration')
+
+
+@dataclass(frozen=True)
+class Gains:
+    """PID gains and limits for one motor, SI at the gearbox output shaft.
+
+    Defaults are tuned for the default arm (J = 0.0626 kg m^2, D_m = 0.02
+    N m s/rad, spring load Rs F, 6 N m torque limit) at 1 kHz with
+    tools/tune_pid.py: the PD part places a double pole near 49 rad/s
+    (zeta = (d + D_m) / (2 sqrt(J p)) = 0.98); i is a slow trim of the spring
+    load (p/i = 3 s) so the integral zero costs <= 1.8 % overshoot. 0.2 rad
+    steps (6 N m saturated for 32-38 ms): rise 10-90 % 71-74 ms, overshoot
+    <= 1.2 %, 2 % settling 127-139 ms at K = 1..10 N m/rad. Conditional
+    integration, because back calculation drains the integrator while the P
+    term alone saturates the output (a 3-5 mrad tail after such steps).
+    """
+
+    p: float = 150.0                 # N m/rad
+    i: float = 50.0                  # N m/(rad s)
+    d: float = 6.0                   # N m s/rad, on the measured velocity
+    i_clamp_max: float = 3.0         # N m, upper bound of the integral term
+    i_clamp_min: float = -3.0        # N m, lower bound of the integral term
+    u_clamp_max: float = 6.0         # N m, output (motor torque) upper limit
+    u_clamp_min: float = -6.0        # N m, output (motor torque) lower limit
+    antiwindup_strategy: str = 'conditional_integration'
+    tracking_time_constant: float = 0.0   # s, back_calculation T_t; 0 = automatic
+    derivative_filter_tau: float = 0.002  # s, filter on the differenced position
+    velocity_feedforward: float = 6.0     # N m s/rad, k_v on theta_dot_d (= d)
+
+    def validate(self) -> None:
+        """Raise ValueError with every reason these gains are unusable."""
+        problems = gains_errors(self)
+        if problems:
+            raise ValueError('; '.join(problems))
+
+    def effective_tracking_time_constant(self) -> float:
+        """T_t [s] used by back_calculation (the automatic rule when 0; inf without i)."""
+        if self.tracking_time_constant > 0.0:
+            return self.tracking_time_constant
+        if self.i <= 0.0:
+            return math.inf
+        if self.d > 0.0:
+            return math.sqrt(self.d / self.i)
+        if self.p > 0.0:
+            return self.p / self.i
+        return math.inf
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
+def gains_errors(gains: Gains) -> list:
+    """All problems with ``gains`` as 'field: reason' strings (empty when usable)."""
+    errors = []
+    for f in fields(gains):
+        value = getattr(gains, f.name)
+        if f.name == 'antiwindup_strategy':
+            if value not in ANTIWINDUP_STRATEGIES:
+                errors.append(f'antiwindup_strategy: must be one of '
+                              f'{", ".join(ANTIWINDUP_STRATEGIES)}; got {value!r}')
+        elif not _is_number(value):
+            errors.append(f'{f.name}: must be a finite number, got {value!r}')
+    if errors:
+        return errors
+    for name in ('p', 'i', 'd', 'tracking_time_constant', 'derivative_filter_tau',
+                 'velocity_feedforward'):
+        if getattr(gains, name) < 0.0:
+            errors.append(f'{name}: must be >= 0, got {getattr(gains, name)}')
+    if not gains.i_clamp_min <= 0.0 <= gains.i_clamp_max:
+        errors.append(f'integral clamp: need i_clamp_min <= 0 <= i_clamp_max, got '
+                      f'[{gains.i_clamp_min}, {gains.i_clamp_max}] N m')
+    if not gains.u_clamp_min <= 0.0 <= gains.u_clamp_max or \
+            gains.u_clamp_min >= gains.u_clamp_max:
+        errors.append(f'output clamp: need u_clamp_min <= 0 <= u_clamp_max and '
+                      f'u_clamp_min < u_clamp_max, got '
+                      f'[{gains.u_clamp_min}, {gains.u_clamp_max}] N m')
+    return errors
+
+
+def gains_with(gains: Gains, changes: dict) -> Gains:
+    """Copy of ``gains`` with {field: value} changes (ints become floats); unvalidated."""
+    names = {f.name for f in fields(gains)}
+    unknown = sorted(set(changes) - names)
+    if unknown:
+        raise KeyError(f'unknown gains {unknown}; expected {sorted(names)}')
+    converted = {k: (float(v) if k != 'antiwindup_strategy' and _is_number(v) else v)
+                 for k, v in changes.items()}
+    return replace(gains, **converted)
+
+
+class PidTerms(NamedTuple):
+    """One sample's introspection, all N m except error [rad]."""
+
+    error: float
+    p: float
+    i: float
+    d: float
+    output: float
+    feedforward: float
+    unsaturated: float
+
+
+def _clamp(value, low, high):
+    return min(max(value, low), high)
+
+
+class Pid:
+    """A discrete PID; call ``update`` once per sample with its dt [s]."""
+
+    def __init__(self, gains: Gains = Gains()):
+        gains.validate()
+        self._gains = gains
+        self.reset()
+
+    @property
+    def gains(self) -> Gains:
+        return self._gains
+
+    def set_gains(self, gains: Gains) -> None:
+        """Swap gains without a bump (raises ValueError on bad gains, keeping the old).
+
+        The integral term is kept, clipped to the new clamp, and dropped when
+        the new i is 0 (a PD has no integral term).
+        """
+        gains.validate()
+        self._gains = gains
+        self._i_term = 0.0 if gains.i == 0.0 else \
+            _clamp(self._i_term, gains.i_clamp_min, gains.i_clamp_max)
+
+    def reset(self, save_i_term: bool = False) -> None:
+        """Zero the output and the derivative memory; the integral too unless saved."""
+        if not save_i_term:
+            self._i_term = 0.0
+        self._last_measurement = None
+        self._filtered_velocity = 0.0
+        self._terms = PidTerms(0.0, 0.0, self._i_term, 0.0, 0.0, 0.0, 0.0)
+        self.rejected: Optional[str] = None
+
+    def bumpless_reset(self, output: Optional[float] = None) -> None:
+        """Restart the derivative memory and set the integral term so that, with
+        the last sample's error, velocity and feed-forward, the output is
+        ``output`` [N m] (default: the last output), as far as the integral
+        clamp allows. Use it to take over from another controller.
+        """
+        g, t = self._gains, self._terms
+        target = t.output if output is None else float(output)
+        self._i_term = 0.0 if g.i == 0.0 else \
+            _clamp(target - t.p - t.d - t.feedforward, g.i_clamp_min, g.i_clamp_max)
+        self._terms = t._replace(i=self._i_term, output=target,
+                                 unsaturated=t.p + self._i_term + t.d + t.feedforward)
+        self._last_measurement = None
+        self.rejected = None
+
+    @property
+    def terms(self) -> PidTerms:
+        """The last accepted sample's error and terms (see the module docstring)."""
+        return self._terms
+
+    @property
+    def output(self) -> float:
+        """The last output u [N m]."""
+        return self._terms.output
+
+    @property
+    def i_term(self) -> float:
+        """The integral term the next sample will use, I_k+1 [N m]."""
+        return self._i_term
+
+    def update(self, setpoint: float, measurement: float, dt: float,
+               setpoint_velocity: float = 0.0,
+               measured_velocity: Optional[float] = None) -> float:
+        """One sample: theta_d, theta [rad], dt [s], theta_dot_d, theta_dot [rad/s] -> u [N m].
+
+        ``measured_velocity`` None: differentiate ``measurement`` (filtered).
+        On bad input returns the last output unchanged; see ``rejected``.
+        """
+        reason = _input_problem(setpoint, measurement, dt, setpoint_velocity, measured_velocity)
+        if reason:
+            self.rejected = reason
+            return self._terms.output
+        self.rejected = None
+        g = self._gains
+
+        if measured_velocity is not None:
+            velocity = measured_velocity
+        elif self._last_measurement is None:
+            velocity = 0.0                       # first sample: nothing to difference
+        else:
+            raw = (measurement - self._last_measurement) / dt
+            self._filtered_velocity += dt / (g.derivative_filter_tau + dt) * \
+                (raw - self._filtered_velocity)
+            velocity = self._filtered_velocity
+        self._last_measurement = measurement
+
+        error = setpoint - measurement
+        p_term = g.p * error
+        i_term = self._i_term
+        d_term = -g.d * velocity
+        ff_term = g.velocity_feedforward * setpoint_velocity
+        unsaturated = p_term + i_term + d_term + ff_term
+        output = _clamp(unsaturated, g.u_clamp_min, g.u_clamp_max)
+
+        step = g.i * error * dt
+        if g.antiwindup_strategy == 'back_calculation':
+            step += min(dt / g.effective_tracking_time_constant(), 1.0) * (output - unsaturated)
+        elif g.antiwindup_strategy == 'conditional_integration':
+            if output != unsaturated and error * (unsaturated - output) > 0.0:
+                step = 0.0
+        self._i_term = 0.0 if g.i == 0.0 else \
+            _clamp(i_term + step, g.i_clamp_min, g.i_clamp_max)
+
+        self._terms = PidTerms(error, p_term, i_term, d_term, output, ff_term, unsaturated)
+        return output
+
+
+def _input_problem(setpoint, measurement, dt, setpoint_velocity, measured_velocity):
+    """Why a sample cannot be used, or None."""
+    if not _is_number(dt) or dt <= 0.0:
+        return f'dt: must be a finite number > 0 s, got {dt!r}'
+    for name, value in (('setpoint', setpoint), ('measurement', measurement),
+                        ('setpoint_velocity', setpoint_velocity)):
+        if not _is_number(value):
+            return f'{name}: must be a finite number, got {value!r}'
+    if measured_velocity is not None and not _is_number(measured_velocity):
+        return f'measured_velocity: must be a finite number or None, got {measured_velocity!r}'
+    return None
