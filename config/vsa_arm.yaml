@@ -39,12 +39,14 @@
   ros__parameters:
     joints: [shoulder, elbow]
     rate: 500.0                     # Hz, decoupler update rate
-    command_timeout: 1.0            # s without a setpoint -> hold position
+    command_timeout: 0.0            # s without a setpoint -> hold position (0 = latch)
     gravity_compensation: true      # feed the 2-link gravity torque forward
     stiffness_policy: nearest       # nearest | reject (infeasible K requests)
     max_position_rate: 2.0          # rad/s, slew limit on q_d
     max_stiffness_rate: 10.0        # N m/rad/s, slew limit on K_d
     position_correction_gain: 0.0   # 1/s, outer integral on q error (0 = off)
+    position_correction_limit: 0.2  # rad, clamp of that correction
+    damping_ratio: 0.5              # joint damping injected through the springs (0 = passive)
     shoulder:
       stiffness: 5.0                # N m/rad
     elbow:
@@ -125,3 +127,20 @@
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
       velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+
+/vsa_arm/joint_sim:
+  ros__parameters:
+    rate: 1000.0                    # Hz, simulation steps per second (each advances 1/rate s)
+    substeps: 1                     # RK4 sub-steps per step (4 for a stiff contact)
+    command_timeout: 0.25           # s, older motor_command -> zero torque (free-running only)
+    lockstep: false                 # true: step once per full set of motor commands
+    lockstep_republish_period: 0.2  # s, lockstep: republish the unchanged state when stalled
+    publish_clock: false            # publish /clock and stamp with simulated time
+    initial:
+      joint_positions: [0.0, 0.0]            # rad, shoulder, elbow (0 = hanging)
+      motor_positions: [0.0, 0.0, 0.0, 0.0]  # rad, motors order (0 = springs at dl = 0)
+    contact:
+      enabled: false                # floor under the tip (paper's collision experiment)
+      height: -0.5                  # m, floor y; shoulder axis at 0, hanging tip at -0.55
+      stiffness: 10000.0            # N/m
+      damping: 10000.0              # N s/m^2, Hunt-Crossley: damper force = c depth depth_rate

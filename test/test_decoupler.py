@@ -186,3 +186,32 @@ def test_position_correction_integrates_the_error_and_is_clamped():
     for _ in range(1000):
         core.update(0.01, [0.5, 0.0], [5.0, 5.0], q_measured=[0.4, 0.0])
     assert_allclose(core.correction, [0.05, 0.0])
+
+
+def test_mass_matrix_matches_the_two_link_formula():
+    m = model.mass_matrix(P, 0.0)
+    u, f = P.upper_arm, P.forearm
+    m22 = f.inertia + f.mass * f.com ** 2
+    assert m[1, 1] == pytest.approx(m22)
+    assert m[0, 1] == pytest.approx(m22 + f.mass * u.length * f.com)
+    assert m[0, 0] == pytest.approx(u.inertia + u.mass * u.com ** 2 + f.inertia
+                                    + f.mass * (u.length + f.com) ** 2)
+    assert_allclose(model.mass_matrix(P, 0.7), model.mass_matrix(P, 0.7).T)
+
+
+@pytest.mark.parametrize('zeta', [0.3, 0.5, 1.0])
+def test_damping_shift_adds_the_damping_for_the_target_ratio(zeta):
+    core = Decoupler(P, DecouplerConfig(damping_ratio=zeta))
+    k = np.array([6.0, 4.0])
+    q, dq = np.array([0.5, 0.3]), np.array([0.8, -0.4])
+    shift = core.damping_shift(k, q, dq)
+    inertia = np.diag(model.mass_matrix(P, 0.3))
+    added = 2 * zeta * np.sqrt(k * inertia) - np.array([0.04, 0.04])
+    # Spring torque change K * shift is the added viscous torque -D_add * dq.
+    assert_allclose(k * shift, -added * dq, rtol=1e-12)
+
+
+def test_damping_off_or_without_velocity_shifts_nothing():
+    assert_allclose(Decoupler(P, DecouplerConfig(damping_ratio=0.0)).damping_shift(
+        np.array([5.0, 5.0]), [0.1, 0.1], [1.0, 1.0]), 0.0)
+    assert_allclose(Decoupler(P).damping_shift(np.array([5.0, 5.0]), [0.1, 0.1], None), 0.0)

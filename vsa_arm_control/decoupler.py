@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from .model import ArmParams, gravity_torques, max_stretch, spring_force, stiffness_from_sum, \
-    sum_from_stiffness
+from .model import ArmParams, gravity_torques, mass_matrix, max_stretch, spring_force, \
+    stiffness_from_sum, sum_from_stiffness
 
 POLICIES = ('nearest', 'reject')
 
@@ -121,6 +121,7 @@ class DecouplerConfig:
     max_stiffness_rate: float = 10.0        # N m/rad/s, slew limit on K_d
     position_correction_gain: float = 0.0   # 1/s, outer integral on q error (0 = off)
     position_correction_limit: float = 0.2  # rad, clamp of that correction
+    damping_ratio: float = 0.5              # target joint damping ratio (0 = passive only)
 
     def validate(self) -> list:
         """Problems as 'field: reason' strings (empty when valid)."""
@@ -132,7 +133,7 @@ class DecouplerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 errors.append(f'{name}: must be a finite number > 0, got {v}')
-        for name in ('position_correction_gain', 'position_correction_limit'):
+        for name in ('position_correction_gain', 'position_correction_limit', 'damping_ratio'):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 errors.append(f'{name}: must be a finite number >= 0, got {v}')
@@ -190,8 +191,29 @@ class Decoupler:
             return np.zeros(2)
         return gravity_torques(self.params, q[0], q[1])
 
-    def update(self, dt, q_target, stiffness_target, q_measured=None) -> DecouplerOutput:
-        """Advance the slewed commands by dt [s] and decouple them into motor angles."""
+    def damping_shift(self, stiffness, q_measured, dq_measured):
+        """Equilibrium shift [rad] that adds joint damping: -(D_add / K) q_dot.
+
+        The springs then push K (q0 - q) - D_add q_dot: the link sees viscous
+        damping D_add = 2 zeta sqrt(K M_jj(q)) - D_j on top of its own D_j
+        (paper section V: damping handled by feed-forward only was the weak
+        point). Needs the motor loops to be faster than the link mode.
+        """
+        zeta = self.config.damping_ratio
+        if zeta <= 0.0 or dq_measured is None:
+            return np.zeros(2)
+        inertia = np.diag(mass_matrix(self.params, q_measured[1]))
+        passive = np.array([self.params.upper_arm.damping, self.params.forearm.damping])
+        added = np.maximum(2.0 * zeta * np.sqrt(stiffness * inertia) - passive, 0.0)
+        return -added * np.asarray(dq_measured, float) / stiffness
+
+    def update(self, dt, q_target, stiffness_target, q_measured=None,
+               dq_measured=None) -> DecouplerOutput:
+        """Advance the slewed commands by dt [s] and decouple them into motor angles.
+
+        q_measured [rad] feeds the optional position correction, and with
+        dq_measured [rad/s] the damping injection.
+        """
         if not self.ready:
             raise RuntimeError('Decoupler.update before reset')
         cfg, params = self.config, self.params
@@ -205,15 +227,10 @@ class Decoupler:
                 self.correction + cfg.position_correction_gain * dt
                 * (self.q_command - np.asarray(q_measured, float)),
                 -cfg.position_correction_limit, cfg.position_correction_limit)
-        q_equilibrium = self.q_command + self.correction
         load = self.load_torques(self.q_command)
-
-        theta = np.empty(4)
-        motor_load = np.empty(4)
         k_eff = np.empty(2)
         intervals = np.empty((2, 2))
         flags = np.zeros(2, dtype=int)
-        rs = params.actuator.motor_pulley_radius
         for j in range(2):
             intervals[j] = feasible_stiffness(params, load[j])
             k_eff[j] = nearest_feasible(self.stiffness_command[j], intervals[j])
@@ -221,6 +238,14 @@ class Decoupler:
                 flags[j] |= FLAG_STIFFNESS_ADJUSTED
             if intervals[j, 0] > intervals[j, 1]:
                 flags[j] |= FLAG_INFEASIBLE
+        q_equilibrium = self.q_command + self.correction
+        if q_measured is not None:
+            q_equilibrium = q_equilibrium + self.damping_shift(k_eff, q_measured, dq_measured)
+
+        theta = np.empty(4)
+        motor_load = np.empty(4)
+        rs = params.actuator.motor_pulley_radius
+        for j in range(2):
             th1, th2 = decouple(params, q_equilibrium[j], k_eff[j], load[j])
             theta[2 * j], theta[2 * j + 1] = th1, th2
             # Spring stretch at the commanded equilibrium: Rs S/2 +- RJ T/K.

@@ -26,7 +26,7 @@ STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
                  'stiffness_min', 'stiffness_max', 'flags')
 CONFIG_PARAMETERS = ('gravity_compensation', 'stiffness_policy', 'max_position_rate',
                      'max_stiffness_rate', 'position_correction_gain',
-                     'position_correction_limit')
+                     'position_correction_limit', 'damping_ratio')
 THROTTLE_S = 1.0
 
 
@@ -64,6 +64,9 @@ class DecouplerNode(Node):
         self.declare_parameter('position_correction_limit', defaults.position_correction_limit,
                                descriptor('clamp of the outer position correction [rad]',
                                           low=0.0, high=1.0))
+        self.declare_parameter('damping_ratio', defaults.damping_ratio, descriptor(
+            'joint damping ratio added by moving the equilibrium against the measured '
+            'joint velocity (0 = passive damping only)', low=0.0, high=2.0))
         rate = self.declare_parameter('rate', 500.0, descriptor(
             'update rate [Hz] (read-only)', read_only=True, low=1.0, high=5000.0)).value
         self.declare_parameter('command_timeout', 0.0, descriptor(
@@ -76,6 +79,7 @@ class DecouplerNode(Node):
         self.command_timeout = self.get_parameter('command_timeout').value
         self.q_requested = {}   # joint -> latest good q_d [rad]
         self.q_measured = None
+        self.dq_measured = None
         self.theta_measured = None
         self.last_setpoint_time = None
         self.holding = False
@@ -166,7 +170,12 @@ class DecouplerNode(Node):
     def _on_joint_states(self, msg):
         try:
             values = named_values(msg.name, msg.position, msg.name, 'joint_states.position')
-            self.q_measured = [values[j] for j in self.joints]
+            q = [values[j] for j in self.joints]
+            dq = None
+            if msg.velocity:
+                rates = named_values(msg.name, msg.velocity, msg.name, 'joint_states.velocity')
+                dq = [rates[j] for j in self.joints]
+            self.q_measured, self.dq_measured = q, dq
         except (ValueError, KeyError) as err:
             self._warn(f'joint_states rejected: {err}')
 
@@ -199,7 +208,8 @@ class DecouplerNode(Node):
                            'holding the commanded position')
         # Joints never commanded (or timed out) hold where they were.
         q_target = [self.q_requested.get(j, self.q_hold[i]) for i, j in enumerate(self.joints)]
-        out = self.core.update(self.dt, q_target, self.stiffness_target, self.q_measured)
+        out = self.core.update(self.dt, q_target, self.stiffness_target, self.q_measured,
+                               self.dq_measured)
         if out.flags.any():
             for j, joint in enumerate(self.joints):
                 if out.flags[j]:

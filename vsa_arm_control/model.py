@@ -300,3 +300,18 @@ def gravity_torques(params: ArmParams, q_shoulder, q_elbow):
     outer = g * f.mass * f.com * np.sin(q_shoulder + q_elbow)
     shoulder = g * (u.mass * u.com + f.mass * u.length) * np.sin(q_shoulder) + outer
     return np.array([shoulder, outer])
+
+
+def mass_matrix(params: ArmParams, q_elbow):
+    """Joint-space inertia M(q) of the planar 2-link arm [kg m^2] (depends on q2 only).
+
+    M11 = I1 + m1 c1^2 + I2 + m2 (l1^2 + c2^2 + 2 l1 c2 cos q2),
+    M12 = I2 + m2 (c2^2 + l1 c2 cos q2),  M22 = I2 + m2 c2^2.
+    """
+    u, f = params.upper_arm, params.forearm
+    coupling = f.mass * u.length * f.com * math.cos(q_elbow)
+    m22 = f.inertia + f.mass * f.com ** 2
+    m12 = m22 + coupling
+    m11 = u.inertia + u.mass * u.com ** 2 + f.inertia + f.mass * (
+        u.length ** 2 + f.com ** 2) + 2.0 * coupling
+    return np.array([[m11, m12], [m12, m22]])

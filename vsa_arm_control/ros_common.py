@@ -10,6 +10,7 @@ import signal
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, \
     SetParametersResult
 from sensor_msgs.msg import JointState
@@ -68,17 +69,20 @@ def make_executor(context=None, kind=None):
 
 
 def spin_nodes(node_factories, args=None, executor_kind=None):
-    """Init rclpy, create the nodes, spin until Ctrl-C/SIGTERM, always shut down.
+    """Init rclpy, create the nodes, spin until SIGINT/SIGTERM, always shut down.
 
-    Uses the default context, so rclpy's SIGINT and SIGTERM handlers shut it
-    down and spin() returns through ExternalShutdownException. Each factory is
-    called as ``factory(context=...)`` (a Node subclass works).
+    Each factory is called as ``factory(context=...)`` (a Node subclass works).
+    The signal handlers only raise a flag that the spin loop checks between
+    callbacks, so no callback is cut short by a shut-down context.
     """
-    # rclpy's handlers shut the context down on SIGINT/SIGTERM and then chain to
-    # the previous handler: make that a no-op, so no KeyboardInterrupt lands in
-    # the middle of a callback and the loop below ends cleanly.
-    signal.signal(signal.SIGINT, lambda *_: None)
-    rclpy.init(args=args)
+    stop = []
+
+    def request_stop(signum, _frame):
+        stop.append(signum)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()
     nodes = []
     executor = None
@@ -89,9 +93,9 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
             executor.add_node(node)
         # A bounded spin_once loop, not executor.spin(): this rclpy's
         # EventsExecutor.spin() runs no callbacks in a console-script process and
-        # ignores SIGINT, while spin_once() runs at full rate and lets the
-        # signal handlers end the loop (measured: 1 kHz timer, 2614 calls in 2.6 s).
-        while context.ok():
+        # ignores signals, while spin_once() runs at full rate (measured: a 1 kHz
+        # timer, 2614 calls in 2.6 s).
+        while not stop and context.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

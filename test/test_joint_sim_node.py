@@ -1,0 +1,240 @@
+"""The joint_sim node, spun in-process (vsa_arm_sim.joint_sim_node).
+
+Pins: every simulation step publishes joint_states, motor_states,
+joint_stiffness, spring_tension (and /clock), stamped exactly 1/rate apart;
+in lockstep, constant motor torques reproduce the offline plant run to
+rounding; commands merge by motor name, saturate, and time out to zero torque;
+external_torque deflects the joint; bad input is rejected while the last good
+command stays; ~/reset restores the initial state; runtime parameters are
+validated (bad values rejected with a reason); contact_force appears when the
+contact is enabled; a stalled lockstep sim republishes its unchanged state.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from vsa_arm_control.model import ArmParams, MOTORS
+from vsa_arm_control.ros_common import float_array, joint_state
+from vsa_arm_sim.integrator import Simulation
+from vsa_arm_sim.joint_sim_node import JointSimNode
+from vsa_arm_sim.plant import ArmPlant, initial_state
+
+FQN = '/vsa_arm/joint_sim'
+THETA0 = [0.7, 0.75, 0.6, 0.65]
+Q0 = [0.2, -0.1]
+
+
+def start(ros, **params):
+    values = {'initial.joint_positions': Q0, 'initial.motor_positions': THETA0, **params}
+    overrides = [Parameter(k, value=v) for k, v in values.items()]
+    return ros.add(JointSimNode, namespace='/vsa_arm', parameter_overrides=overrides)
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def listen_all(probe):
+    topics = {'joint_states': JointState, 'motor_states': JointState,
+              'joint_stiffness': Float64MultiArray, 'spring_tension': Float64MultiArray,
+              'contact_force': Float64MultiArray}
+    return {t: probe.listen(t, m, depth=1000) for t, m in topics.items()}
+
+
+def command(probe, ros, values):
+    pub = probe.publisher('motor_command', JointState)
+    ros.wait_for_subscribers(pub)
+    pub.publish(joint_state(list(values), effort=list(values.values())))
+
+
+def test_publishes_every_output_every_step(ros):
+    start(ros, publish_clock=True)
+    probe = ros.probe()
+    got = listen_all(probe)
+    clock = probe.listen('/clock', Clock, depth=1000)
+    assert ros.spin_until(lambda: len(got['joint_states']) >= 60 and len(clock) >= 60, 20.0)
+    stamps = [stamp_ns(m) for m in got['joint_states']]
+    assert set(np.diff(stamps)) == {1_000_000}       # one message per 1 ms step, none skipped
+    assert [m.name for m in got['motor_states'][:1]] == [list(MOTORS)]
+    assert list(got['joint_states'][0].name) == ['shoulder', 'elbow']
+    for topic in ('motor_states', 'joint_stiffness', 'spring_tension'):
+        assert len(got[topic]) >= 50, topic
+    assert len(got['spring_tension'][-1].data) == 4 and len(got['joint_stiffness'][-1].data) == 2
+    assert got['contact_force'] == []                # contact disabled
+    assert all(math.isfinite(v) for v in got['joint_states'][-1].position)
+
+
+def test_lockstep_matches_offline_plant(ros):
+    """Four 'drives' answer each motor_states with one command each; 200 steps."""
+    torques = {'shoulder_m1': 0.9, 'shoulder_m2': 0.4, 'elbow_m1': -0.3, 'elbow_m2': 7.5}
+    external = (0.05, -0.02)
+    sim_node = start(ros, lockstep=True, substeps=2)
+    probe = ros.probe()
+    got = listen_all(probe)
+    pubs = {m: probe.create_publisher(JointState, 'motor_command', 10) for m in MOTORS}
+    ext_pub = probe.publisher('external_torque', Float64MultiArray)
+    ros.wait_for_subscribers(ext_pub)
+    ext_pub.publish(float_array(external))
+    assert ros.spin_until(lambda: sim_node._external == external, 10.0)
+    answered = set()
+
+    def answer(msg):
+        stamp = stamp_ns(msg)
+        if stamp in answered or stamp >= 200_000_000:   # a repeat, or done
+            return
+        answered.add(stamp)
+        for m, pub in pubs.items():
+            pub.publish(joint_state([m], effort=[torques[m]]))
+
+    probe.create_subscription(JointState, 'motor_states', answer, 100)
+    for pub in pubs.values():
+        ros.wait_for_subscribers(pub)
+
+    def done():   # step 200's messages on every topic (each step publishes one of each)
+        n = len(got['joint_states'])
+        return n and stamp_ns(got['joint_states'][-1]) == 200_000_000 and all(
+            len(got[t]) >= n for t in ('motor_states', 'spring_tension', 'joint_stiffness'))
+
+    assert ros.spin_until(done, 60.0)
+    assert stamp_ns(got['motor_states'][-1]) == 200_000_000
+
+    offline = Simulation(ArmPlant(ArmParams()), 1e-3, 2, initial_state(Q0, THETA0))
+    x = offline.run(tuple(torques[m] for m in MOTORS) + external, 200)
+    joints, motors = got['joint_states'][-1], got['motor_states'][-1]
+    np.testing.assert_allclose(joints.position, x[0:2], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(joints.velocity, x[2:4], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(motors.position, x[4:8], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(motors.velocity, x[8:12], rtol=0, atol=1e-12)
+    assert list(motors.effort) == [0.9, 0.4, -0.3, 6.0]      # elbow_m2 saturated
+    out = offline.plant.outputs(x)
+    np.testing.assert_allclose(joints.effort, out.joint_torque, atol=1e-9)
+    np.testing.assert_allclose(got['spring_tension'][-1].data, out.tension, atol=1e-9)
+    np.testing.assert_allclose(got['joint_stiffness'][-1].data, out.stiffness, atol=1e-12)
+
+
+def test_commands_merge_saturate_and_time_out(ros):
+    start(ros, command_timeout=0.05)
+    probe = ros.probe()
+    got = listen_all(probe)
+    command(probe, ros, {'shoulder_m1': 1.5})
+    command(probe, ros, {'elbow_m2': -50.0})
+
+    def effort():
+        m = probe.latest('motor_states')
+        return list(m.effort) if m else None
+
+    assert ros.spin_until(lambda: effort() == [1.5, 0.0, 0.0, -6.0], 10.0)
+    # no fresh command: after command_timeout both drop to zero torque
+    assert ros.spin_until(lambda: effort() == [0.0, 0.0, 0.0, 0.0], 10.0)
+    assert got['motor_states']
+
+
+def test_bad_commands_are_rejected_and_last_good_stays(ros):
+    start(ros, command_timeout=30.0)
+    probe = ros.probe()
+    listen_all(probe)
+    pub = probe.publisher('motor_command', JointState)
+    ros.wait_for_subscribers(pub)
+    pub.publish(joint_state(['shoulder_m1'], effort=[1.0]))
+    bad = [joint_state(['shoulder_m1'], effort=[math.nan]),
+           joint_state(['shoulder_m1'], effort=[2.0, 3.0]),
+           joint_state(['wrist_m1'], effort=[2.0]),
+           joint_state(['shoulder_m1', 'shoulder_m1'], effort=[2.0, 2.0])]
+    for msg in bad:
+        pub.publish(msg)
+    ext = probe.publisher('external_torque', Float64MultiArray)
+    ext.publish(float_array([1.0]))
+    ext.publish(float_array([math.inf, 0.0]))
+    pub.publish(joint_state(['elbow_m2'], effort=[0.5]))   # in order after the bad ones
+    assert ros.spin_until(lambda: probe.latest('motor_states')
+                          and list(probe.latest('motor_states').effort) == [1.0, 0.0, 0.0, 0.5],
+                          10.0)
+
+
+def test_external_torque_deflects_joint(ros):
+    """Gravity off, motors stiff and heavy: q settles near q0 + tau_ext / K (eq. 14)."""
+    start(ros, **{'model.gravity': 0.0, 'model.actuator.gear_ratio': 1e8,
+                  'model.upper_arm.damping': 0.5, 'model.forearm.damping': 0.5,
+                  'initial.joint_positions': [0.0, 0.0],
+                  'initial.motor_positions': [0.8, 0.8, 0.8, 0.8]})
+    probe = ros.probe()
+    listen_all(probe)
+    pub = probe.publisher('external_torque', Float64MultiArray)
+    ros.wait_for_subscribers(pub)
+    pub.publish(float_array([0.5, -0.2]))
+    k = 2 * 48040.0 * 0.02 * 0.04 ** 2 * 1.6 + 2 * 157.4 * 0.04 ** 2
+    target = (0.5 / k, -0.2 / k)
+
+    def near():
+        m = probe.latest('joint_states')
+        return m and all(abs(q - t) < 0.02 * abs(t) for q, t in zip(m.position, target))
+
+    assert ros.spin_until(near, 30.0)
+
+
+def test_reset_restores_initial_state(ros):
+    start(ros)
+    probe = ros.probe()
+    listen_all(probe)
+    command(probe, ros, {'shoulder_m1': 3.0, 'shoulder_m2': -3.0})
+    assert ros.spin_until(lambda: probe.latest('joint_states')
+                          and abs(probe.latest('joint_states').position[0] - Q0[0]) > 0.01, 10.0)
+    client = probe.create_client(Trigger, f'{FQN}/reset')
+    assert ros.spin_until(client.service_is_ready, 10.0)
+    future = client.call_async(Trigger.Request())
+    assert ros.spin_until(future.done, 10.0)
+    assert future.result().success
+    first = len(probe.messages['joint_states'])
+    assert ros.spin_until(lambda: len(probe.messages['joint_states']) > first + 1, 10.0)
+    # the first state after the reset is the initial one (commands were cleared too)
+    after = probe.messages['joint_states'][first]
+    np.testing.assert_allclose(after.position, Q0, atol=1e-3)
+
+
+def test_runtime_parameters_are_validated(ros):
+    start(ros)
+    probe = ros.probe()
+    got = listen_all(probe)
+    bad = {'substeps': 0, 'command_timeout': -1.0, 'contact.stiffness': -5.0,
+           'initial.joint_positions': [0.0], 'initial.motor_positions': [0.0, math.nan, 0.0, 0.0]}
+    for name, value in bad.items():
+        result = ros.set_parameters(FQN, {name: value})[0]
+        assert not result.successful, name
+        assert name.split('.')[-1] in result.reason or 'range' in result.reason, result.reason
+    assert ros.get_parameters(FQN, ['substeps'])['substeps'] == 1
+    read_only = ros.set_parameters(FQN, {'rate': 500.0})[0]
+    assert not read_only.successful
+    ok = ros.set_parameters(FQN, {'substeps': 4, 'contact.enabled': True,
+                                  'contact.height': -0.3})
+    assert all(r.successful for r in ok)
+    assert ros.spin_until(lambda: got['contact_force'], 10.0)
+    fx, fy = got['contact_force'][-1].data
+    assert fx == 0.0 and fy >= 0.0
+
+
+def test_lockstep_republishes_when_stalled(ros):
+    start(ros, lockstep=True, lockstep_republish_period=0.05)
+    probe = ros.probe()
+    got = listen_all(probe)
+    assert ros.spin_until(lambda: len(got['motor_states']) >= 3, 10.0)
+    assert {stamp_ns(m) for m in got['motor_states']} == {0}   # no command, no step
+    # an incomplete set of commands does not step either
+    command(probe, ros, {'shoulder_m1': 1.0, 'shoulder_m2': 1.0, 'elbow_m1': 1.0})
+    n = len(got['motor_states'])
+    assert ros.spin_until(lambda: len(got['motor_states']) >= n + 2, 10.0)
+    assert {stamp_ns(m) for m in got['motor_states']} == {0}
+    command(probe, ros, {'elbow_m2': 1.0})
+    assert ros.spin_until(lambda: stamp_ns(got['motor_states'][-1]) == 1_000_000, 10.0)
+
+
+@pytest.mark.parametrize('name', ['joint_sim'])
+def test_node_name(ros, name):
+    node = start(ros)
+    assert node.get_name() == name and node.get_namespace() == '/vsa_arm'

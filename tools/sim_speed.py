@@ -1,0 +1,94 @@
+#!/usr/bin/env python3
+"""Real-time factor of a headless arm simulation (no ROS): prints the figures.
+
+    python tools/sim_speed.py            # 10 s of simulated time per case
+    python tools/sim_speed.py --seconds 2 --repeat 1
+
+Each case runs the 2-DOF plant with the fused RK4 (vsa_arm_sim.integrator) at
+1 ms control steps, motor torques changing every step (a PD hold on the motor
+angles, as the PIDs would apply), and reports the real-time factor
+RTF = simulated time / wall time (best of --repeat runs). A lean plain-Python
+RK4 step of the paper's one-joint model is timed too, as a yardstick for the
+speed of this machine's Python.
+"""
+
+import argparse
+import math
+import time
+
+from vsa_arm_control.model import ArmParams
+from vsa_arm_sim.integrator import Simulation
+from vsa_arm_sim.plant import ArmPlant, ContactParams, initial_state
+
+DT = 1e-3
+
+
+def headless_run(plant, substeps, seconds):
+    """Wall time [s] for ``seconds`` of simulated time, PD-held motors."""
+    theta_d = (0.9, 0.6, 0.7, 0.7)
+    sim = Simulation(plant, DT, substeps, initial_state((0.6, -0.6), theta_d))
+    kp, kd = 20.0, 1.0
+    steps = int(round(seconds / DT))
+    start = time.perf_counter()
+    x = sim.x
+    for _ in range(steps):
+        u = (kp * (theta_d[0] - x[4]) - kd * x[8], kp * (theta_d[1] - x[5]) - kd * x[9],
+             kp * (theta_d[2] - x[6]) - kd * x[10], kp * (theta_d[3] - x[7]) - kd * x[11],
+             0.0, 0.0)
+        x = sim.step(u)
+    elapsed = time.perf_counter() - start
+    assert all(math.isfinite(v) for v in x)
+    return elapsed
+
+
+def one_joint_rk4_step_us(n=100_000):
+    """Cost [us] of one RK4 step of the paper's single joint (6 states), plain floats."""
+    a, b, c, rs, rj = 4.804e4, 157.4, 2.571, 0.02, 0.04
+    m_link, mgl, d, j, dm = 0.03227, 0.303 * 9.81 * 0.3, 0.04, 0.0626, 0.02
+    sin = math.sin
+
+    def f(q, w, t1, t2, v1, v2):
+        dl = rs * t1 - rj * q
+        f1 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+        dl = rs * t2 + rj * q
+        f2 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+        return w, (rj * (f1 - f2) - d * w - mgl * sin(q)) / m_link, v1, v2, \
+            (-dm * v1 - rs * f1) / j, (-dm * v2 - rs * f2) / j
+
+    def step(x, h):
+        k1 = f(*x)
+        k2 = f(*[xi + 0.5 * h * ki for xi, ki in zip(x, k1)])
+        k3 = f(*[xi + 0.5 * h * ki for xi, ki in zip(x, k2)])
+        k4 = f(*[xi + h * ki for xi, ki in zip(x, k3)])
+        return [xi + h / 6.0 * (p + 2.0 * q + 2.0 * r + s)
+                for xi, p, q, r, s in zip(x, k1, k2, k3, k4)]
+
+    x = [0.1, 0.0, 0.7, 0.7, 0.0, 0.0]
+    start = time.perf_counter()
+    for _ in range(n):
+        x = step(x, DT)
+    return (time.perf_counter() - start) / n * 1e6
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=10.0, help='simulated time per case [s]')
+    parser.add_argument('--repeat', type=int, default=3, help='runs per case (best is kept)')
+    args = parser.parse_args()
+    params = ArmParams()
+    cases = [('free motion', ContactParams(), 1), ('free motion', ContactParams(), 2),
+             ('free motion', ContactParams(), 4),
+             ('contact on (tip resting)', ContactParams(enabled=True, height=-0.40), 1),
+             ('contact on (tip resting)', ContactParams(enabled=True, height=-0.40), 4)]
+    print(f'yardstick: one-joint plain-Python RK4 step = {one_joint_rk4_step_us():.1f} us')
+    print(f'{args.seconds:g} s simulated at {DT * 1e3:g} ms steps, best of {args.repeat}:')
+    for name, contact, substeps in cases:
+        plant = ArmPlant(params, contact)
+        wall = min(headless_run(plant, substeps, args.seconds) for _ in range(args.repeat))
+        steps = args.seconds / DT
+        print(f'  {name:26s} substeps {substeps}: {wall / steps * 1e6:6.1f} us/step, '
+              f'real-time factor {args.seconds / wall:6.1f}')
+
+
+if __name__ == '__main__':
+    main()

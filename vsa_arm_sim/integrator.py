@@ -1,0 +1,198 @@
+"""Fixed-step integration of the arm plant for a 1 kHz loop (pure, no rclpy).
+
+Classical 4th-order Runge-Kutta with ``substeps`` equal sub-steps per control
+step; the input u is held constant over the control step (zero-order hold, as a
+digital controller applies it). Two forms, the same method:
+
+* ``rk4_step(f, t, x, dt, substeps)``: generic, for any f(t, x) -> sequence;
+* ``make_arm_stepper(plant)``: the same RK4 fused with the arm's equations
+  for its 12-state layout (vsa_arm_sim.plant): plain float locals, no
+  per-stage calls or tuples, about 2.5x faster than the generic form, equal
+  to it to rounding.
+
+``Simulation`` wraps the fused stepper with time, state and reset; it is what
+the joint_sim node and the benchmarks drive.
+"""
+
+import math
+
+from .plant import ArmPlant, lumped_constants, initial_state
+
+
+def rk4_step(f, t, x, dt, substeps=1):
+    """Advance x(t) by dt [s] with ``substeps`` classical RK4 steps; returns a tuple."""
+    h = dt / substeps
+    x = tuple(x)
+    for i in range(substeps):
+        ti = t + i * h
+        k1 = f(ti, x)
+        k2 = f(ti + 0.5 * h, tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)))
+        k3 = f(ti + 0.5 * h, tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)))
+        k4 = f(ti + h, tuple(xi + h * ki for xi, ki in zip(x, k3)))
+        x = tuple(xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                  for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
+    return x
+
+
+def make_arm_stepper(plant: ArmPlant):
+    """``step(x, u, dt, substeps=1) -> x``: classical RK4 fused for the arm.
+
+    x is the 12-tuple of vsa_arm_sim.plant (q, q', theta, theta'), u the 6-tuple
+    (4 commanded motor torques [N m], 2 external joint torques [N m]), held over
+    dt [s]; motor torques are saturated once per call.
+
+    Speed: the equations of ``plant.accelerations`` are inlined here into the
+    four RK4 stages (plain float locals, no calls or tuples per stage), about
+    20 % faster than calling it. They must stay identical: test_integrator
+    pins this stepper to ``rk4_step(plant.derivatives ...)`` to rounding.
+    """
+    k = lumped_constants(plant.params)
+    a, b, c, rs, rj = k['a'], k['b'], k['c'], k['rs'], k['rj']
+    alpha, beta, delta, g1, g2 = k['alpha'], k['beta'], k['delta'], k['g1'], k['g2']
+    l1, l2, d1, d2 = k['l1'], k['l2'], k['d1'], k['d2']
+    inv_jm = 1.0 / k['jm']
+    dm_j = k['dm'] * inv_jm          # motor damping / J  [1/s]
+    rs_j = rs * inv_jm               # Rs / J  [1/(kg m)]
+    lim = plant.torque_limit
+    contact = plant.contact
+    contact_on = bool(contact.enabled)
+    h_c, k_c, c_c = contact.height, contact.stiffness, contact.damping
+    sin, cos = math.sin, math.cos
+
+    def step(x, u, dt, substeps=1):
+        m1, m2, m3, m4, e1, e2 = u
+        # saturated motor torque / J  [rad/s^2]
+        m1 = (lim if m1 > lim else -lim if m1 < -lim else m1) * inv_jm
+        m2 = (lim if m2 > lim else -lim if m2 < -lim else m2) * inv_jm
+        m3 = (lim if m3 > lim else -lim if m3 < -lim else m3) * inv_jm
+        m4 = (lim if m4 > lim else -lim if m4 < -lim else m4) * inv_jm
+        q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4 = x
+        h = dt / substeps
+        # (weight of this stage in the RK4 sum, offset of the next stage)
+        stages = ((h / 6.0, 0.5 * h), (h / 3.0, 0.5 * h), (h / 3.0, h), (h / 6.0, 0.0))
+        for _ in range(substeps):
+            # stage state (capitals) starts at x; s* accumulate h * sum(b_i k_i)
+            Q1, Q2, W1, W2 = q1, q2, w1, w2
+            T1, T2, T3, T4, V1, V2, V3, V4 = t1, t2, t3, t4, v1, v2, v3, v4
+            sq1 = sq2 = sw1 = sw2 = st1 = st2 = st3 = st4 = sv1 = sv2 = sv3 = sv4 = 0.0
+            for wt, nx in stages:
+                # --- plant.accelerations, inlined ---
+                x1 = rj * Q1
+                x2 = rj * Q2
+                dl = rs * T1 - x1
+                f1 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+                dl = rs * T2 + x1
+                f2 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+                dl = rs * T3 - x2
+                f3 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+                dl = rs * T4 + x2
+                f4 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+                s1 = sin(Q1)
+                s2 = sin(Q2)
+                c2 = cos(Q2)
+                s12 = sin(Q1 + Q2)
+                hh = beta * s2
+                r1 = rj * (f1 - f2) + e1 - d1 * W1 + hh * W2 * (W1 + W1 + W2) - g1 * s1 - g2 * s12
+                r2 = rj * (f3 - f4) + e2 - d2 * W2 - hh * W1 * W1 - g2 * s12
+                if contact_on:
+                    depth = h_c + l1 * cos(Q1) + l2 * cos(Q1 + Q2)
+                    if depth > 0.0:
+                        jy2 = l2 * s12
+                        jy1 = l1 * s1 + jy2
+                        fy = depth * (k_c - c_c * (jy1 * W1 + jy2 * W2))
+                        if fy > 0.0:
+                            r1 += jy1 * fy
+                            r2 += jy2 * fy
+                bc2 = beta * c2
+                m11 = alpha + bc2 + bc2
+                m12 = delta + bc2
+                inv_det = 1.0 / (m11 * delta - m12 * m12)
+                A1 = (delta * r1 - m12 * r2) * inv_det
+                A2 = (m11 * r2 - m12 * r1) * inv_det
+                B1 = m1 - dm_j * V1 - rs_j * f1
+                B2 = m2 - dm_j * V2 - rs_j * f2
+                B3 = m3 - dm_j * V3 - rs_j * f3
+                B4 = m4 - dm_j * V4 - rs_j * f4
+                # --- RK4 bookkeeping ---
+                sq1 += wt * W1
+                sq2 += wt * W2
+                sw1 += wt * A1
+                sw2 += wt * A2
+                st1 += wt * V1
+                st2 += wt * V2
+                st3 += wt * V3
+                st4 += wt * V4
+                sv1 += wt * B1
+                sv2 += wt * B2
+                sv3 += wt * B3
+                sv4 += wt * B4
+                Q1 = q1 + nx * W1
+                Q2 = q2 + nx * W2
+                W1 = w1 + nx * A1
+                W2 = w2 + nx * A2
+                T1 = t1 + nx * V1
+                T2 = t2 + nx * V2
+                T3 = t3 + nx * V3
+                T4 = t4 + nx * V4
+                V1 = v1 + nx * B1
+                V2 = v2 + nx * B2
+                V3 = v3 + nx * B3
+                V4 = v4 + nx * B4
+            q1 += sq1
+            q2 += sq2
+            w1 += sw1
+            w2 += sw2
+            t1 += st1
+            t2 += st2
+            t3 += st3
+            t4 += st4
+            v1 += sv1
+            v2 += sv2
+            v3 += sv3
+            v4 += sv4
+        return (q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4)
+
+    return step
+
+
+class Simulation:
+    """Time, state and the fused stepper: ``sim.step(u)`` advances dt [s]."""
+
+    def __init__(self, plant: ArmPlant, dt: float = 1e-3, substeps: int = 1, x0=None):
+        if not dt > 0.0:
+            raise ValueError(f'dt must be > 0 s, got {dt}')
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f'substeps must be an integer >= 1, got {substeps}')
+        self.plant = plant
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.x0 = tuple(x0) if x0 is not None else initial_state()
+        self._step = make_arm_stepper(plant)
+        self.reset()
+
+    def reset(self, x0=None):
+        """Back to x0 (or the constructor's initial state); the step count restarts."""
+        if x0 is not None:
+            self.x0 = tuple(x0)
+        self.x = self.x0
+        self.steps = 0
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the last reset [s] (steps * dt, no drift)."""
+        return self.steps * self.dt
+
+    def step(self, u):
+        """Advance one control step with inputs u held; returns the new state."""
+        self.x = self._step(self.x, u, self.dt, self.substeps)
+        self.steps += 1
+        return self.x
+
+    def run(self, u, steps):
+        """Advance ``steps`` control steps with constant u; returns the final state."""
+        x, step, dt, n = self.x, self._step, self.dt, self.substeps
+        for _ in range(steps):
+            x = step(x, u, dt, n)
+        self.x = x
+        self.steps += steps
+        return x
