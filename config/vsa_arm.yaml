@@ -46,7 +46,7 @@
     max_stiffness_rate: 10.0        # N m/rad/s, slew limit on K_d
     position_correction_gain: 0.0   # 1/s, outer integral on q error (0 = off)
     position_correction_limit: 0.2  # rad, clamp of that correction
-    damping_ratio: 0.5              # joint damping injected through the springs (0 = passive)
+    damping_ratio: 0.3              # joint damping injected through the springs (0 = passive)
     shoulder:
       stiffness: 5.0                # N m/rad
     elbow:

@@ -121,7 +121,7 @@ class DecouplerConfig:
     max_stiffness_rate: float = 10.0        # N m/rad/s, slew limit on K_d
     position_correction_gain: float = 0.0   # 1/s, outer integral on q error (0 = off)
     position_correction_limit: float = 0.2  # rad, clamp of that correction
-    damping_ratio: float = 0.5              # target joint damping ratio (0 = passive only)
+    damping_ratio: float = 0.3              # target joint damping ratio (0 = passive only)
 
     def validate(self) -> list:
         """Problems as 'field: reason' strings (empty when valid)."""

@@ -89,8 +89,10 @@ class DecouplerNode(Node):
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
                                  self._on_stiffness_setpoint, 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
-        self.create_subscription(JointState, 'motor_states', self._on_motor_states, 10)
+        # Latest-value inputs: depth 1, so a busy executor never works through a backlog
+        # of old states (a stale joint velocity destabilises the damping injection).
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 1)
+        self.create_subscription(JointState, 'motor_states', self._on_motor_states, 1)
         self.motor_pub = self.create_publisher(JointState, 'motor_setpoint', 10)
         self.status_pub = self.create_publisher(Float64MultiArray, 'decoupler/status', 10)
         self.timer = self.create_timer(self.dt, self._update)

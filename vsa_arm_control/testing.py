@@ -1,29 +1,39 @@
 """Helpers for tests that spin vsa_arm nodes in-process (reusable by users).
 
-    from vsa_arm_control.testing import RosHarness
+    from vsa_arm_control.testing import RosHarness, SuiteHarness
 
-    with RosHarness() as ros:
-        node = ros.add(DecouplerNode)
+    with RosHarness() as ros:                   # single nodes
+        node = ros.add(DecouplerNode, namespace='/vsa_arm')
         probe = ros.probe()
         ...
         assert ros.spin_until(lambda: probe.latest('motor_setpoint'), timeout=5.0)
+
+    with SuiteHarness() as arm:                 # the whole simulated arm
+        arm.send_setpoint(shoulder=0.5)
+        assert arm.wait_until_at({'shoulder': 0.5}, tol=0.01)
 
 Each harness owns a private rclpy Context on its own ROS domain (localhost
 discovery), spins with bounded ``spin_once`` calls and tears down in the order
 executor.shutdown(), destroy nodes, try_shutdown.
 """
 
+from collections import deque
+from dataclasses import replace
 import itertools
 import os
 import time
 
 import rclpy
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters
-from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
+from .config import NAMESPACE, find_params_file
+from .launch import suite
 from .ros_common import make_executor
 
 # Domains 1..200 on Linux (FastDDS ports stay below 65535 up to ~232).
@@ -53,9 +63,12 @@ class Probe(Node):
         self.messages = {}
         self._pubs = {}
 
-    def listen(self, topic, msg_type, depth=100):
-        """Record every message on ``topic`` (relative to the namespace)."""
-        self.messages.setdefault(topic, [])
+    def listen(self, topic, msg_type, depth=100, keep=None):
+        """Record messages on ``topic`` (relative to the namespace).
+
+        keep=None keeps all; keep=N only the newest N (for 1 kHz topics).
+        """
+        self.messages.setdefault(topic, [] if keep is None else deque(maxlen=keep))
         self.create_subscription(msg_type, topic,
                                  lambda m, t=topic: self.messages[t].append(m),
                                  QoSProfile(depth=depth))
@@ -167,3 +180,73 @@ class RosHarness:
             node.destroy_node()
         self.nodes = []
         rclpy.try_shutdown(context=self.context)
+
+
+class SuiteHarness(RosHarness):
+    """The whole simulated suite in this process, and a probe to drive and watch it.
+
+        with SuiteHarness() as arm:
+            arm.set_stiffness(shoulder=6.0)
+            arm.send_setpoint(shoulder=0.5, elbow=0.2)
+            assert arm.wait_until_at({'shoulder': 0.5, 'elbow': 0.2}, tol=0.01)
+
+    overrides: {node name: {parameter: value}}, e.g. {'joint_sim': {'rate': 500.0}}.
+    """
+
+    def __init__(self, params_file=None, overrides=None, namespace=NAMESPACE, **kwargs):
+        path = params_file or find_params_file()
+        super().__init__(args=['--ros-args', '--params-file', str(path)], **kwargs)
+        self.namespace = namespace
+        overrides = overrides or {}
+        self.suite_nodes = {}
+        for spec in suite():
+            spec = replace(spec, parameters={**spec.parameters, **overrides.get(spec.name, {})})
+            self.suite_nodes[spec.name] = self.add(
+                lambda context, s=spec: s.create(context, namespace))
+        self.watch = self.probe(namespace, name='suite_probe')
+        self.joint_states = self.watch.listen('joint_states', JointState, keep=2000)
+        self.joint_stiffness = self.watch.listen('joint_stiffness', Float64MultiArray, keep=2000)
+        self.status = self.watch.listen('decoupler/status', Float64MultiArray, keep=100)
+        self._setpoint_pub = self.watch.publisher('joint_setpoint', JointState)
+        self.decoupler = f'{namespace.rstrip("/")}/decoupler'
+
+    def send_setpoint(self, **positions):
+        """Publish q_d [rad] by joint name on joint_setpoint (after discovery)."""
+        self.wait_for_subscribers(self._setpoint_pub)
+        msg = JointState(name=list(positions), position=[float(v) for v in positions.values()])
+        self._setpoint_pub.publish(msg)
+
+    def set_stiffness(self, **stiffness):
+        """Set <joint>.stiffness [N m/rad] on the decoupler; returns SetParametersResults."""
+        return self.set_parameters(self.decoupler,
+                                   {f'{j}.stiffness': float(k) for j, k in stiffness.items()})
+
+    def positions(self):
+        """Latest measured q by joint name, or None."""
+        msg = self.joint_states[-1] if self.joint_states else None
+        return dict(zip(msg.name, msg.position)) if msg else None
+
+    def stiffness(self):
+        """Latest actual K per joint, joints order, or None."""
+        return list(self.joint_stiffness[-1].data) if self.joint_stiffness else None
+
+    def wait_until_at(self, positions, tol=0.01, stiffness=None, k_rtol=0.02,
+                      hold=0.5, timeout=20.0):
+        """Spin until q is within tol of positions (and K within k_rtol) for hold s."""
+        since = [None]
+
+        def there():
+            q = self.positions()
+            if q is None:
+                return False
+            ok = all(abs(q[j] - v) <= tol for j, v in positions.items())
+            if ok and stiffness is not None:
+                k = self.stiffness()
+                ok = k is not None and all(abs(a - b) <= k_rtol * b for a, b in zip(k, stiffness))
+            now = time.monotonic()
+            if not ok:
+                since[0] = None
+                return False
+            since[0] = since[0] or now
+            return now - since[0] >= hold
+        return bool(self.spin_until(there, timeout))
