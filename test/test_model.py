@@ -179,3 +179,18 @@ def test_config_file_equals_code_defaults_and_writes_floats():
 
 def test_spring_params_are_si():
     assert SpringParams().a == 4.804e4 and SpringParams().b == 157.4
+
+
+def test_config_is_found_where_the_install_put_it():
+    """From a pip install the file comes from <prefix>/share/vsa_arm/config, not the source."""
+    import sys
+    from pathlib import Path
+
+    import vsa_arm_control
+    path = config.find_params_file()
+    assert path.is_file() and path.name == 'vsa_arm.yaml'
+    installed = 'site-packages' in Path(vsa_arm_control.__file__).parts
+    if installed:   # a regular (non-editable) pip install, as in CI
+        assert path == Path(sys.prefix) / 'share' / 'vsa_arm' / 'config' / 'vsa_arm.yaml'
+    else:           # a source checkout / editable install
+        assert path.parent.parent == Path(vsa_arm_control.__file__).resolve().parents[1]
