@@ -108,7 +108,8 @@ def stiffness_rejection(params: ArmParams, stiffness, load_torque=None):
 def slew(current, target, max_rate, dt):
     """Move ``current`` toward ``target`` by at most max_rate * dt (elementwise)."""
     step = max_rate * dt
-    return current + np.clip(target - current, -step, step)
+    return np.array([c + min(max(t - c, -step), step)
+                     for c, t in zip(np.atleast_1d(current), np.atleast_1d(target))])
 
 
 @dataclass(frozen=True)
@@ -202,25 +203,27 @@ class Decoupler:
         zeta = self.config.damping_ratio
         if zeta <= 0.0 or dq_measured is None:
             return np.zeros(2)
-        inertia = np.diag(mass_matrix(self.params, q_measured[1]))
-        passive = np.array([self.params.upper_arm.damping, self.params.forearm.damping])
-        added = np.maximum(2.0 * zeta * np.sqrt(stiffness * inertia) - passive, 0.0)
-        return -added * np.asarray(dq_measured, float) / stiffness
+        m = mass_matrix(self.params, q_measured[1])
+        passive = (self.params.upper_arm.damping, self.params.forearm.damping)
+        shift = np.empty(2)
+        for j in range(2):
+            added = max(2.0 * zeta * math.sqrt(stiffness[j] * m[j, j]) - passive[j], 0.0)
+            shift[j] = -added * dq_measured[j] / stiffness[j]
+        return shift
 
     def update(self, dt, q_target, stiffness_target, q_measured=None,
                dq_measured=None) -> DecouplerOutput:
         """Advance the slewed commands by dt [s] and decouple them into motor angles.
 
         q_measured [rad] feeds the optional position correction, and with
-        dq_measured [rad/s] the damping injection.
+        dq_measured [rad/s] the damping injection. Scalar math per joint: this
+        runs at the control rate.
         """
         if not self.ready:
             raise RuntimeError('Decoupler.update before reset')
         cfg, params = self.config, self.params
-        self.q_command = slew(self.q_command, np.asarray(q_target, float),
-                              cfg.max_position_rate, dt)
-        self.stiffness_command = slew(self.stiffness_command,
-                                      np.asarray(stiffness_target, float),
+        self.q_command = slew(self.q_command, q_target, cfg.max_position_rate, dt)
+        self.stiffness_command = slew(self.stiffness_command, stiffness_target,
                                       cfg.max_stiffness_rate, dt)
         if q_measured is not None and cfg.position_correction_gain > 0.0:
             self.correction = np.clip(
@@ -232,11 +235,12 @@ class Decoupler:
         intervals = np.empty((2, 2))
         flags = np.zeros(2, dtype=int)
         for j in range(2):
-            intervals[j] = feasible_stiffness(params, load[j])
-            k_eff[j] = nearest_feasible(self.stiffness_command[j], intervals[j])
+            lo, hi = feasible_stiffness(params, float(load[j]))
+            intervals[j] = lo, hi
+            k_eff[j] = nearest_feasible(float(self.stiffness_command[j]), (lo, hi))
             if k_eff[j] != self.stiffness_command[j]:
                 flags[j] |= FLAG_STIFFNESS_ADJUSTED
-            if intervals[j, 0] > intervals[j, 1]:
+            if lo > hi:
                 flags[j] |= FLAG_INFEASIBLE
         q_equilibrium = self.q_command + self.correction
         if q_measured is not None:
@@ -244,13 +248,13 @@ class Decoupler:
 
         theta = np.empty(4)
         motor_load = np.empty(4)
-        rs = params.actuator.motor_pulley_radius
+        rs, rj = params.actuator.motor_pulley_radius, params.actuator.joint_pulley_radius
         for j in range(2):
-            th1, th2 = decouple(params, q_equilibrium[j], k_eff[j], load[j])
+            k, t = float(k_eff[j]), float(load[j])
+            th1, th2 = decouple(params, float(q_equilibrium[j]), k, t)
             theta[2 * j], theta[2 * j + 1] = th1, th2
             # Spring stretch at the commanded equilibrium: Rs S/2 +- RJ T/K.
-            half = 0.5 * rs * (th1 + th2)
-            arm = params.actuator.joint_pulley_radius * load[j] / k_eff[j]
+            half, arm = 0.5 * rs * (th1 + th2), rj * t / k
             motor_load[2 * j] = rs * spring_force(params.spring, half + arm)
             motor_load[2 * j + 1] = rs * spring_force(params.spring, half - arm)
         if self._theta_prev is None or dt <= 0.0:

@@ -15,6 +15,7 @@ negative: a tendon can pull, never push.
 """
 
 from dataclasses import dataclass, field, fields, replace
+import functools
 import math
 
 import numpy as np
@@ -166,6 +167,10 @@ def flatten(params: ArmParams) -> dict:
 
 def spring_force(spring: SpringParams, stretch):
     """Tendon tension F(dl) [N] for stretch dl [m]; eq. 1 for dl >= 0, slack below."""
+    if isinstance(stretch, (float, int)):  # scalar fast path (the control loop's case)
+        if stretch >= 0.0:
+            return (spring.a * stretch + spring.b) * stretch + spring.c
+        return max(spring.c + spring.b * stretch, 0.0)
     dl = np.asarray(stretch, dtype=float)
     taut = spring.a * dl * dl + spring.b * dl + spring.c
     slack = np.maximum(spring.c + spring.b * dl, 0.0)
@@ -175,6 +180,10 @@ def spring_force(spring: SpringParams, stretch):
 
 def spring_slope(spring: SpringParams, stretch):
     """dF/d(dl) [N/m]: 2 a dl + b taut, b in the slack ramp, 0 fully slack."""
+    if isinstance(stretch, (float, int)):
+        if stretch >= 0.0:
+            return 2.0 * spring.a * stretch + spring.b
+        return spring.b if stretch > -spring.c / spring.b else 0.0
     dl = np.asarray(stretch, dtype=float)
     out = np.where(dl >= 0.0, 2.0 * spring.a * dl + spring.b,
                    np.where(dl > -spring.c / spring.b, spring.b, 0.0))
@@ -187,6 +196,11 @@ def spring_stretch(spring: SpringParams, tension):
     F = 0 maps to -c/b, the start of the slack region (any shorter stretch also
     gives 0).
     """
+    if isinstance(tension, (float, int)) and tension >= 0.0:
+        if tension >= spring.c:
+            disc = spring.b ** 2 - 4.0 * spring.a * (spring.c - tension)
+            return (-spring.b + math.sqrt(disc)) / (2.0 * spring.a)
+        return (tension - spring.c) / spring.b
     f = np.asarray(tension, dtype=float)
     if np.any(f < 0.0):
         raise ValueError('tension must be >= 0 (a tendon cannot push)')
@@ -196,6 +210,7 @@ def spring_stretch(spring: SpringParams, tension):
     return out if out.ndim else float(out)
 
 
+@functools.lru_cache(maxsize=16)
 def max_stretch(spring: SpringParams) -> float:
     """Stretch at the tension limit [m]."""
     return spring_stretch(spring, spring.max_tension)
