@@ -132,7 +132,7 @@ def test_out_of_range_stiffness_is_refused_and_nothing_changes(ros, value):
 
 
 def test_reject_policy_refuses_infeasible_stiffness_with_the_interval(ros):
-    bench = Bench(ros, q=(1.0, 0.0), overrides=overrides({**FAST, 'stiffness_policy': 'reject'}))
+    Bench(ros, q=(1.0, 0.0), overrides=overrides({**FAST, 'stiffness_policy': 'reject'}))
     result = ros.set_parameters(NODE, {'shoulder.stiffness': 2.0})[0]
     assert not result.successful
     assert 'infeasible' in result.reason and 'feasible [' in result.reason

@@ -61,7 +61,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .pid import ANTIWINDUP_STRATEGIES, Gains, Pid, gains_errors, gains_with
-from .ros_common import descriptor, float_array, joint_state, named_values, \
+from .ros_common import descriptor, float_array, joint_state, \
     on_own_parameters, spin_nodes
 
 PID_STATE_FIELDS = ('error', 'p', 'i', 'd', 'output', 'feedforward', 'unsaturated')
@@ -222,14 +222,25 @@ class MotorPidNode(Node):
 
     def _own_entry(self, msg, field, required):
         """This motor's value of JointState ``field``; None when the field is empty
-        and not required. Raises ValueError naming the field."""
+        and not required. Raises ValueError naming the field.
+
+        Only this motor's entry is judged (a NaN for another motor is that
+        PID's problem); a name lookup, not a dict of all four, because it runs
+        on every motor state at 1 kHz.
+        """
         values = getattr(msg, field)
         if len(values) == 0 and not required:
             return None
-        by_name = named_values(msg.name, values, msg.name, field=field)
-        if self.motor not in by_name:
-            raise ValueError(f'name: no entry for {self.motor!r} in {list(msg.name)}')
-        return by_name[self.motor]
+        names = msg.name
+        if len(values) != len(names):
+            raise ValueError(f'{field}: {len(values)} values for {len(names)} names')
+        if names.count(self.motor) != 1:
+            raise ValueError(f'name: {names.count(self.motor)} entries for {self.motor!r} '
+                             f'in {list(names)}')
+        value = values[names.index(self.motor)]
+        if not math.isfinite(value):
+            raise ValueError(f'{field}: non-finite value {value} for {self.motor!r}')
+        return value
 
     def _on_setpoint(self, msg):
         try:

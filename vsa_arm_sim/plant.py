@@ -117,7 +117,7 @@ class ArmPlant:
         problems = contact.validation_errors()
         if problems:
             raise ValueError('; '.join(problems))
-        up, fo = params.upper_arm, params.forearm
+        fo = params.forearm
         # M22 = I2 + m2 c2^2 is the forearm inertia about the elbow; a massless,
         # inertialess forearm makes M(q) singular.
         if fo.inertia + fo.mass * fo.com ** 2 <= 0.0:
