@@ -3,6 +3,7 @@
 
     python tools/sim_speed.py            # 10 s of simulated time per case
     python tools/sim_speed.py --seconds 2 --repeat 1
+    python tools/sim_speed.py --jit off  # plain Python only (also: on, both)
 
 Each case runs the 2-DOF plant with the fused RK4 (vsa_arm_sim.integrator) at
 1 ms control steps, motor torques changing every step (a PD hold on the motor
@@ -10,6 +11,10 @@ angles, as the PIDs would apply), and reports the real-time factor
 RTF = simulated time / wall time (best of --repeat runs). A lean plain-Python
 RK4 step of the paper's one-joint model is timed too, as a yardstick for the
 speed of this machine's Python.
+
+``--jit both`` (default) runs every case with the plain-Python stepper and,
+when numba is installed, with the numba-compiled one (vsa_arm_sim.integrator,
+VSA_ARM_JIT); ``headless_rtf`` is what benchmarks/run.py reuses.
 """
 
 import argparse
@@ -17,16 +22,16 @@ import math
 import time
 
 from vsa_arm_control.model import ArmParams
-from vsa_arm_sim.integrator import Simulation
+from vsa_arm_sim.integrator import Simulation, jit_kernel
 from vsa_arm_sim.plant import ArmPlant, ContactParams, initial_state
 
 DT = 1e-3
 
 
-def headless_run(plant, substeps, seconds):
+def headless_run(plant, substeps, seconds, jit=None):
     """Wall time [s] for ``seconds`` of simulated time, PD-held motors."""
     theta_d = (0.9, 0.6, 0.7, 0.7)
-    sim = Simulation(plant, DT, substeps, initial_state((0.6, -0.6), theta_d))
+    sim = Simulation(plant, DT, substeps, initial_state((0.6, -0.6), theta_d), jit=jit)
     kp, kd = 20.0, 1.0
     steps = int(round(seconds / DT))
     start = time.perf_counter()
@@ -70,10 +75,29 @@ def one_joint_rk4_step_us(n=100_000):
     return (time.perf_counter() - start) / n * 1e6
 
 
+def headless_rtf(seconds=10.0, repeat=3, substeps=1, contact=None, jit=None):
+    """{'us_per_step', 'rtf', 'jit'} of the best of ``repeat`` runs (one case)."""
+    plant = ArmPlant(ArmParams(), contact or ContactParams())
+    headless_run(plant, substeps, 0.05, jit)        # warm-up (and any JIT compile)
+    wall = min(headless_run(plant, substeps, seconds, jit) for _ in range(repeat))
+    steps = seconds / DT
+    return {'us_per_step': wall / steps * 1e6, 'rtf': seconds / wall,
+            'jit': bool(jit_kernel()) if jit is None or jit else False}
+
+
+def jit_startup_s():
+    """Seconds to import numba and compile (or load from its cache) the stepper."""
+    start = time.perf_counter()
+    kernel = jit_kernel()
+    return time.perf_counter() - start if kernel is not None else None
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='simulated time per case [s]')
     parser.add_argument('--repeat', type=int, default=3, help='runs per case (best is kept)')
+    parser.add_argument('--jit', choices=('both', 'on', 'off'), default='both',
+                        help='stepper: plain Python (off), numba (on) or both')
     args = parser.parse_args()
     params = ArmParams()
     cases = [('free motion', ContactParams(), 1), ('free motion', ContactParams(), 2),
@@ -81,13 +105,20 @@ def main():
              ('contact on (tip resting)', ContactParams(enabled=True, height=-0.40), 1),
              ('contact on (tip resting)', ContactParams(enabled=True, height=-0.40), 4)]
     print(f'yardstick: one-joint plain-Python RK4 step = {one_joint_rk4_step_us():.1f} us')
+    modes = {'both': [False, True], 'on': [True], 'off': [False]}[args.jit]
+    if True in modes:
+        startup = jit_startup_s()
+        if startup is None:
+            print('numba is not installed: plain Python only')
+            modes = [False]
+        else:
+            print(f'numba: import + compile/load of the stepper {startup:.2f} s')
     print(f'{args.seconds:g} s simulated at {DT * 1e3:g} ms steps, best of {args.repeat}:')
-    for name, contact, substeps in cases:
-        plant = ArmPlant(params, contact)
-        wall = min(headless_run(plant, substeps, args.seconds) for _ in range(args.repeat))
-        steps = args.seconds / DT
-        print(f'  {name:26s} substeps {substeps}: {wall / steps * 1e6:6.1f} us/step, '
-              f'real-time factor {args.seconds / wall:6.1f}')
+    for jit in modes:
+        for name, contact, substeps in cases:
+            r = headless_rtf(args.seconds, args.repeat, substeps, contact, jit)
+            print(f'  {"numba " if jit else "python"} {name:26s} substeps {substeps}: '
+                  f'{r["us_per_step"]:6.1f} us/step, real-time factor {r["rtf"]:6.1f}')
 
 
 if __name__ == '__main__':

@@ -6,10 +6,36 @@ publishes ``motor_setpoint`` (JointState: theta_d, theta_dot_d and, as effort,
 the static spring load Rs F_i each motor must hold) and ``decoupler/status``.
 The runtime stiffness knob is the ``<joint>.stiffness`` parameter; a
 ``stiffness_setpoint`` message sets those parameters, so both paths are
-validated alike. Callbacks only store the latest input; the timer does the work.
+validated alike.
+
+When it works: on a timer at ``rate`` (500 Hz), and also at once when a good
+joint_setpoint arrives (``update_on_setpoint``, default true), at most once
+per period (a setpoint stream faster than ``rate`` waits for the timer, so
+the update rate stays about ``rate``). An update on a setpoint advances the
+slew limits by the time since the last update (<= one period) and restarts
+the timer, so the next tick comes one full period later with dt = 1/rate:
+both triggers move q_d and K_d at the same rate in wall time. The other
+callbacks only store their message; the measured states are parsed (and
+rejected if bad) in the update, so a joint_states stream faster than the
+decoupler costs little. ``motor_states`` is only read until the first update
+(the measured stiffness the decoupler starts from); then that subscription is
+dropped.
+
+Measured (``python benchmarks/run.py``, 10 s each; the decoupler and a bare
+rclpy relay each in its own process on the EventsExecutor, both fed the same
+joint_setpoint stream toggling at ~213 Hz; 2-core machine shared with other
+test runs, load ~2), joint_setpoint -> motor_setpoint [us]:
+
+    design                       decoupler p50/p99   relay p50/p99   ratio p50
+    timer only (500 Hz)            1732 / 2789         518 / 1239      3.35
+    timer + update on setpoint      986 / 1716         503 / 1606      1.96
+
+The remaining gap to a bare relay is the pure core: Decoupler.update costs
+~230 us per call here (numpy on 2-element arrays; benchmark ``pure_costs``).
 """
 
 import math
+import time
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -72,6 +98,9 @@ class DecouplerNode(Node):
         self.declare_parameter('command_timeout', 0.0, descriptor(
             'seconds without a joint_setpoint before holding the commanded position '
             '(0 = setpoints latch forever)', low=0.0, high=3600.0))
+        self.update_on_setpoint = self.declare_parameter('update_on_setpoint', True, descriptor(
+            'also update as soon as a joint_setpoint arrives, not only on the timer '
+            '(lower latency; read-only)', read_only=True)).value
 
         self.core = Decoupler(self.model, self._config_from({}))
         self.stiffness_target = [self.get_parameter(f'{j}.stiffness').value
@@ -84,6 +113,10 @@ class DecouplerNode(Node):
         self.last_setpoint_time = None
         self.holding = False
         self.dt = 1.0 / rate
+        self._last_update = None        # time.monotonic() of the last published update
+        self._last_setpoint_update = None   # ... of the last update run by a setpoint
+        self._joint_states_msg = None   # latest unparsed joint_states / motor_states
+        self._motor_states_msg = None
 
         on_own_parameters(self, self._owns, self._validate, self._apply)
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10)
@@ -92,10 +125,11 @@ class DecouplerNode(Node):
         # Latest-value inputs: depth 1, so a busy executor never works through a backlog
         # of old states (a stale joint velocity destabilises the damping injection).
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, 1)
-        self.create_subscription(JointState, 'motor_states', self._on_motor_states, 1)
+        self._motor_states_sub = self.create_subscription(
+            JointState, 'motor_states', self._on_motor_states, 1)
         self.motor_pub = self.create_publisher(JointState, 'motor_setpoint', 10)
         self.status_pub = self.create_publisher(Float64MultiArray, 'decoupler/status', 10)
-        self.timer = self.create_timer(self.dt, self._update)
+        self.timer = self.create_timer(self.dt, self._on_timer)
 
     # --- parameters ---------------------------------------------------------
 
@@ -154,6 +188,14 @@ class DecouplerNode(Node):
         self.q_requested.update(requested)
         self.last_setpoint_time = self.get_clock().now()
         self.holding = False
+        if self.update_on_setpoint:
+            now = time.monotonic()
+            if self._last_setpoint_update is None or \
+                    now - self._last_setpoint_update >= self.dt:
+                elapsed = self.dt if self._last_update is None else now - self._last_update
+                self._last_setpoint_update = now
+                self._update(min(elapsed, self.dt))
+                self.timer.reset()          # next tick one full period from now
 
     def _on_stiffness_setpoint(self, msg):
         data = list(msg.data)
@@ -170,6 +212,13 @@ class DecouplerNode(Node):
             self._warn(f'stiffness_setpoint rejected: {result.reason}')
 
     def _on_joint_states(self, msg):
+        self._joint_states_msg = msg
+
+    def _on_motor_states(self, msg):
+        if not self.core.ready:
+            self._motor_states_msg = msg
+
+    def _parse_joint_states(self, msg):
         try:
             values = named_values(msg.name, msg.position, msg.name, 'joint_states.position')
             q = [values[j] for j in self.joints]
@@ -181,7 +230,7 @@ class DecouplerNode(Node):
         except (ValueError, KeyError) as err:
             self._warn(f'joint_states rejected: {err}')
 
-    def _on_motor_states(self, msg):
+    def _parse_motor_states(self, msg):
         try:
             values = named_values(msg.name, msg.position, msg.name, 'motor_states.position')
             self.theta_measured = [values[m] for m in self.motors]
@@ -190,8 +239,18 @@ class DecouplerNode(Node):
 
     # --- the work -----------------------------------------------------------
 
-    def _update(self):
+    def _on_timer(self):
+        self._update()
+
+    def _update(self, dt=None):
+        """One update: slew by dt [s] (default 1/rate), decouple, publish."""
+        if self._joint_states_msg is not None:
+            self._parse_joint_states(self._joint_states_msg)
+            self._joint_states_msg = None
         if not self.core.ready:
+            if self._motor_states_msg is not None:
+                self._parse_motor_states(self._motor_states_msg)
+                self._motor_states_msg = None
             if self.q_measured is None or self.theta_measured is None:
                 return  # nothing to hold yet: publish nothing rather than a guess
             th = self.theta_measured
@@ -199,6 +258,8 @@ class DecouplerNode(Node):
                                               stiffness_of_motors(self.model, th[2], th[3])])
             self.get_logger().info(
                 f'holding measured position q = {[round(q, 4) for q in self.q_measured]} rad')
+            # Needed no more: drop the full-rate subscription (CPU per message).
+            self.destroy_subscription(self._motor_states_sub)
             self.q_hold = list(self.core.q_command)
         if self.q_requested and self.command_timeout > 0.0 and not self.holding:
             age = (self.get_clock().now() - self.last_setpoint_time).nanoseconds * 1e-9
@@ -210,7 +271,8 @@ class DecouplerNode(Node):
                            'holding the commanded position')
         # Joints never commanded (or timed out) hold where they were.
         q_target = [self.q_requested.get(j, self.q_hold[i]) for i, j in enumerate(self.joints)]
-        out = self.core.update(self.dt, q_target, self.stiffness_target, self.q_measured,
+        out = self.core.update(self.dt if dt is None else dt, q_target,
+                               self.stiffness_target, self.q_measured,
                                self.dq_measured)
         if out.flags.any():
             for j, joint in enumerate(self.joints):
@@ -223,6 +285,7 @@ class DecouplerNode(Node):
         stamp = self.get_clock().now().to_msg()
         self.motor_pub.publish(joint_state(self.motors, out.theta, out.theta_rate,
                                            out.motor_load_torque, stamp=stamp))
+        self._last_update = time.monotonic()
         self.status_pub.publish(self._status(out))
 
     def _status(self, out):

@@ -6,17 +6,40 @@ digital controller applies it). Two forms, the same method:
 
 * ``rk4_step(f, t, x, dt, substeps)``: generic, for any f(t, x) -> sequence;
 * ``make_arm_stepper(plant)``: the same RK4 fused with the arm's equations
-  for its 12-state layout (vsa_arm_sim.plant): plain float locals, no
-  per-stage calls or tuples, about 2.5x faster than the generic form, equal
-  to it to rounding.
+  for its 12-state layout (vsa_arm_sim.plant), equal to the generic form to
+  rounding. Its one source is ``arm_rk4_kernel``: plain float locals, no
+  per-stage calls or tuples, the plant's constants passed in as one tuple of
+  floats (``arm_constants``), so the same function runs as plain Python or,
+  when numba is installed, compiled by numba.
 
-``Simulation`` wraps the fused stepper with time, state and reset; it is what
-the joint_sim node and the benchmarks drive.
+Speed of one 1 ms step of the 2-DOF arm, substeps 1, on the project's 2-core
+machine (``python tools/sim_speed.py``, a PD controller in the loop): the
+fused kernel in plain Python ~15 us (real-time factor ~65); the same kernel
+compiled by numba ~3 us, most of it the call from Python (argument unboxing),
+real-time factor ~345. Inside the joint_sim node at 1 kHz the step is 3-8 %
+of the node's CPU either way; publishing the states costs the rest.
+
+JIT (optional): ``VSA_ARM_JIT=auto`` (default) uses numba when it can be
+imported, ``VSA_ARM_JIT=off`` (or 0) never does; ``make_arm_stepper(plant,
+jit=...)`` overrides both. The kernel is compiled once per process for one
+signature (float tuples) with ``cache=True``: the first process compiles
+(~1.5 s) and writes the machine code next to this file in __pycache__ (or,
+where that is read-only, to numba's per-user cache directory); later ones
+load it (~0.4 s, plus ~0.35 s to import numba). The compile happens when the
+stepper is made (node start-up), never inside a control step. Any numba
+failure falls back to plain Python with a warning. Parameters are data, not
+compile-time constants: a new plant (e.g. contact switched on at run time)
+does not recompile.
 """
 
-import math
+import functools
+from math import cos, sin
+import os
+import warnings
 
 from .plant import ArmPlant, lumped_constants, initial_state
+
+JIT_ENV = 'VSA_ARM_JIT'
 
 
 def rk4_step(f, t, x, dt, substeps=1):
@@ -34,131 +57,201 @@ def rk4_step(f, t, x, dt, substeps=1):
     return x
 
 
-def make_arm_stepper(plant: ArmPlant):
+def arm_constants(plant: ArmPlant) -> tuple:
+    """The 22 floats ``arm_rk4_kernel`` needs, in its order (see its unpacking)."""
+    k = lumped_constants(plant.params)
+    inv_jm = 1.0 / k['jm']
+    contact = plant.contact
+    return tuple(float(v) for v in (
+        k['a'], k['b'], k['c'], k['rs'], k['rj'],
+        k['alpha'], k['beta'], k['delta'], k['g1'], k['g2'],
+        k['l1'], k['l2'], k['d1'], k['d2'],
+        inv_jm, k['dm'] * inv_jm, k['rs'] * inv_jm, plant.torque_limit,
+        1.0 if contact.enabled else 0.0, contact.height, contact.stiffness, contact.damping))
+
+
+def arm_rk4_kernel(x, u, dt, substeps, k):
+    """Classical RK4 fused with the arm's equations: the new 12-tuple state.
+
+    x: 12-tuple state, u: 6-tuple input (4 commanded motor torques [N m],
+    saturated here; 2 external joint torques [N m]), dt [s], substeps (int),
+    k: ``arm_constants(plant)``. Plain Python that numba also compiles
+    (nothing but floats, tuples, math.sin/cos, max).
+
+    The equations of ``plant.accelerations`` are inlined into the four RK4
+    stages (plain float locals, no calls or tuples per stage). They must stay
+    identical: test_integrator pins this stepper to ``rk4_step(plant.derivatives
+    ...)`` to rounding.
+    """
+    a, b, c, rs, rj, alpha, beta, delta, g1, g2, l1, l2, d1, d2, \
+        inv_jm, dm_j, rs_j, lim, contact_on, h_c, k_c, c_c = k
+    # dm_j: motor damping / J [1/s]; rs_j: Rs / J [1/(kg m)]
+    m1, m2, m3, m4, e1, e2 = u
+    # saturated motor torque / J  [rad/s^2]
+    m1 = (lim if m1 > lim else -lim if m1 < -lim else m1) * inv_jm
+    m2 = (lim if m2 > lim else -lim if m2 < -lim else m2) * inv_jm
+    m3 = (lim if m3 > lim else -lim if m3 < -lim else m3) * inv_jm
+    m4 = (lim if m4 > lim else -lim if m4 < -lim else m4) * inv_jm
+    q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4 = x
+    h = dt / substeps
+    # (weight of this stage in the RK4 sum, offset of the next stage)
+    stages = ((h / 6.0, 0.5 * h), (h / 3.0, 0.5 * h), (h / 3.0, h), (h / 6.0, 0.0))
+    for _ in range(substeps):
+        # stage state (capitals) starts at x; s* accumulate h * sum(b_i k_i)
+        Q1, Q2, W1, W2 = q1, q2, w1, w2
+        T1, T2, T3, T4, V1, V2, V3, V4 = t1, t2, t3, t4, v1, v2, v3, v4
+        sq1 = sq2 = sw1 = sw2 = st1 = st2 = st3 = st4 = sv1 = sv2 = sv3 = sv4 = 0.0
+        for wt, nx in stages:
+            # --- plant.accelerations, inlined ---
+            x1 = rj * Q1
+            x2 = rj * Q2
+            dl = rs * T1 - x1
+            f1 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+            dl = rs * T2 + x1
+            f2 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+            dl = rs * T3 - x2
+            f3 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+            dl = rs * T4 + x2
+            f4 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
+            s1 = sin(Q1)
+            s2 = sin(Q2)
+            c2 = cos(Q2)
+            s12 = sin(Q1 + Q2)
+            hh = beta * s2
+            r1 = rj * (f1 - f2) + e1 - d1 * W1 + hh * W2 * (W1 + W1 + W2) - g1 * s1 - g2 * s12
+            r2 = rj * (f3 - f4) + e2 - d2 * W2 - hh * W1 * W1 - g2 * s12
+            if contact_on:
+                depth = h_c + l1 * cos(Q1) + l2 * cos(Q1 + Q2)
+                if depth > 0.0:
+                    jy2 = l2 * s12
+                    jy1 = l1 * s1 + jy2
+                    fy = depth * (k_c - c_c * (jy1 * W1 + jy2 * W2))
+                    if fy > 0.0:
+                        r1 += jy1 * fy
+                        r2 += jy2 * fy
+            bc2 = beta * c2
+            m11 = alpha + bc2 + bc2
+            m12 = delta + bc2
+            inv_det = 1.0 / (m11 * delta - m12 * m12)
+            A1 = (delta * r1 - m12 * r2) * inv_det
+            A2 = (m11 * r2 - m12 * r1) * inv_det
+            B1 = m1 - dm_j * V1 - rs_j * f1
+            B2 = m2 - dm_j * V2 - rs_j * f2
+            B3 = m3 - dm_j * V3 - rs_j * f3
+            B4 = m4 - dm_j * V4 - rs_j * f4
+            # --- RK4 bookkeeping ---
+            sq1 += wt * W1
+            sq2 += wt * W2
+            sw1 += wt * A1
+            sw2 += wt * A2
+            st1 += wt * V1
+            st2 += wt * V2
+            st3 += wt * V3
+            st4 += wt * V4
+            sv1 += wt * B1
+            sv2 += wt * B2
+            sv3 += wt * B3
+            sv4 += wt * B4
+            Q1 = q1 + nx * W1
+            Q2 = q2 + nx * W2
+            W1 = w1 + nx * A1
+            W2 = w2 + nx * A2
+            T1 = t1 + nx * V1
+            T2 = t2 + nx * V2
+            T3 = t3 + nx * V3
+            T4 = t4 + nx * V4
+            V1 = v1 + nx * B1
+            V2 = v2 + nx * B2
+            V3 = v3 + nx * B3
+            V4 = v4 + nx * B4
+        q1 += sq1
+        q2 += sq2
+        w1 += sw1
+        w2 += sw2
+        t1 += st1
+        t2 += st2
+        t3 += st3
+        t4 += st4
+        v1 += sv1
+        v2 += sv2
+        v3 += sv3
+        v4 += sv4
+    return (q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4)
+
+
+@functools.lru_cache(maxsize=None)
+def jit_kernel():
+    """``arm_rk4_kernel`` compiled by numba (cached on disk), or None without numba."""
+    try:
+        import numba
+        from numba import types as nt
+    except ImportError:
+        return None
+    f8 = nt.float64
+    signature = nt.UniTuple(f8, 12)(nt.UniTuple(f8, 12), nt.UniTuple(f8, 6), f8, nt.int64,
+                                    nt.UniTuple(f8, 22))
+    try:
+        try:
+            return numba.njit(signature, cache=True)(arm_rk4_kernel)
+        except RuntimeError:          # no writable cache location: compile in memory
+            return numba.njit(signature)(arm_rk4_kernel)
+    except Exception as exc:  # noqa: BLE001 - any numba failure: plain Python still works
+        warnings.warn(f'numba could not compile the arm stepper ({exc!r}); using plain Python',
+                      RuntimeWarning)
+        return None
+
+
+def jit_wanted(jit=None) -> bool:
+    """Whether to try numba: the argument, else ${VSA_ARM_JIT} (auto/on/1 or off/0)."""
+    if jit is not None:
+        return bool(jit)
+    value = os.environ.get(JIT_ENV, 'auto').strip().lower()
+    if value in ('auto', 'on', '1', 'true', 'yes', ''):
+        return True
+    if value in ('off', '0', 'false', 'no'):
+        return False
+    raise ValueError(f'{JIT_ENV} must be auto, on or off, got {value!r}')
+
+
+def make_arm_stepper(plant: ArmPlant, jit=None):
     """``step(x, u, dt, substeps=1) -> x``: classical RK4 fused for the arm.
 
     x is the 12-tuple of vsa_arm_sim.plant (q, q', theta, theta'), u the 6-tuple
     (4 commanded motor torques [N m], 2 external joint torques [N m]), held over
     dt [s]; motor torques are saturated once per call.
 
-    Speed: the equations of ``plant.accelerations`` are inlined here into the
-    four RK4 stages (plain float locals, no calls or tuples per stage), about
-    20 % faster than calling it. They must stay identical: test_integrator
-    pins this stepper to ``rk4_step(plant.derivatives ...)`` to rounding.
+    ``jit``: True/False to use numba or not, None for ${VSA_ARM_JIT} (default:
+    numba when installed). ``step.jit`` tells which one runs.
     """
-    k = lumped_constants(plant.params)
-    a, b, c, rs, rj = k['a'], k['b'], k['c'], k['rs'], k['rj']
-    alpha, beta, delta, g1, g2 = k['alpha'], k['beta'], k['delta'], k['g1'], k['g2']
-    l1, l2, d1, d2 = k['l1'], k['l2'], k['d1'], k['d2']
-    inv_jm = 1.0 / k['jm']
-    dm_j = k['dm'] * inv_jm          # motor damping / J  [1/s]
-    rs_j = rs * inv_jm               # Rs / J  [1/(kg m)]
-    lim = plant.torque_limit
-    contact = plant.contact
-    contact_on = bool(contact.enabled)
-    h_c, k_c, c_c = contact.height, contact.stiffness, contact.damping
-    sin, cos = math.sin, math.cos
+    k = arm_constants(plant)
+    kernel = jit_kernel() if jit_wanted(jit) else None
+    if kernel is None:
+        def step(x, u, dt, substeps=1):
+            return arm_rk4_kernel(x, u, dt, substeps, k)
+        step.jit = False
+        return step
 
     def step(x, u, dt, substeps=1):
-        m1, m2, m3, m4, e1, e2 = u
-        # saturated motor torque / J  [rad/s^2]
-        m1 = (lim if m1 > lim else -lim if m1 < -lim else m1) * inv_jm
-        m2 = (lim if m2 > lim else -lim if m2 < -lim else m2) * inv_jm
-        m3 = (lim if m3 > lim else -lim if m3 < -lim else m3) * inv_jm
-        m4 = (lim if m4 > lim else -lim if m4 < -lim else m4) * inv_jm
-        q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4 = x
-        h = dt / substeps
-        # (weight of this stage in the RK4 sum, offset of the next stage)
-        stages = ((h / 6.0, 0.5 * h), (h / 3.0, 0.5 * h), (h / 3.0, h), (h / 6.0, 0.0))
-        for _ in range(substeps):
-            # stage state (capitals) starts at x; s* accumulate h * sum(b_i k_i)
-            Q1, Q2, W1, W2 = q1, q2, w1, w2
-            T1, T2, T3, T4, V1, V2, V3, V4 = t1, t2, t3, t4, v1, v2, v3, v4
-            sq1 = sq2 = sw1 = sw2 = st1 = st2 = st3 = st4 = sv1 = sv2 = sv3 = sv4 = 0.0
-            for wt, nx in stages:
-                # --- plant.accelerations, inlined ---
-                x1 = rj * Q1
-                x2 = rj * Q2
-                dl = rs * T1 - x1
-                f1 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
-                dl = rs * T2 + x1
-                f2 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
-                dl = rs * T3 - x2
-                f3 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
-                dl = rs * T4 + x2
-                f4 = (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
-                s1 = sin(Q1)
-                s2 = sin(Q2)
-                c2 = cos(Q2)
-                s12 = sin(Q1 + Q2)
-                hh = beta * s2
-                r1 = rj * (f1 - f2) + e1 - d1 * W1 + hh * W2 * (W1 + W1 + W2) - g1 * s1 - g2 * s12
-                r2 = rj * (f3 - f4) + e2 - d2 * W2 - hh * W1 * W1 - g2 * s12
-                if contact_on:
-                    depth = h_c + l1 * cos(Q1) + l2 * cos(Q1 + Q2)
-                    if depth > 0.0:
-                        jy2 = l2 * s12
-                        jy1 = l1 * s1 + jy2
-                        fy = depth * (k_c - c_c * (jy1 * W1 + jy2 * W2))
-                        if fy > 0.0:
-                            r1 += jy1 * fy
-                            r2 += jy2 * fy
-                bc2 = beta * c2
-                m11 = alpha + bc2 + bc2
-                m12 = delta + bc2
-                inv_det = 1.0 / (m11 * delta - m12 * m12)
-                A1 = (delta * r1 - m12 * r2) * inv_det
-                A2 = (m11 * r2 - m12 * r1) * inv_det
-                B1 = m1 - dm_j * V1 - rs_j * f1
-                B2 = m2 - dm_j * V2 - rs_j * f2
-                B3 = m3 - dm_j * V3 - rs_j * f3
-                B4 = m4 - dm_j * V4 - rs_j * f4
-                # --- RK4 bookkeeping ---
-                sq1 += wt * W1
-                sq2 += wt * W2
-                sw1 += wt * A1
-                sw2 += wt * A2
-                st1 += wt * V1
-                st2 += wt * V2
-                st3 += wt * V3
-                st4 += wt * V4
-                sv1 += wt * B1
-                sv2 += wt * B2
-                sv3 += wt * B3
-                sv4 += wt * B4
-                Q1 = q1 + nx * W1
-                Q2 = q2 + nx * W2
-                W1 = w1 + nx * A1
-                W2 = w2 + nx * A2
-                T1 = t1 + nx * V1
-                T2 = t2 + nx * V2
-                T3 = t3 + nx * V3
-                T4 = t4 + nx * V4
-                V1 = v1 + nx * B1
-                V2 = v2 + nx * B2
-                V3 = v3 + nx * B3
-                V4 = v4 + nx * B4
-            q1 += sq1
-            q2 += sq2
-            w1 += sw1
-            w2 += sw2
-            t1 += st1
-            t2 += st2
-            t3 += st3
-            t4 += st4
-            v1 += sv1
-            v2 += sv2
-            v3 += sv3
-            v4 += sv4
-        return (q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4)
-
+        # The compiled signature takes tuples (their numbers are converted); a
+        # list or array is turned into one here: a failed dispatch costs ~0.2 ms.
+        if type(x) is not tuple:
+            x = tuple(float(v) for v in x)
+        if type(u) is not tuple:
+            u = tuple(float(v) for v in u)
+        try:
+            return kernel(x, u, dt, substeps, k)
+        except TypeError:   # e.g. a tuple of odd number types
+            return kernel(tuple(float(v) for v in x), tuple(float(v) for v in u),
+                          float(dt), int(substeps), k)
+    step.jit = True
     return step
 
 
 class Simulation:
     """Time, state and the fused stepper: ``sim.step(u)`` advances dt [s]."""
 
-    def __init__(self, plant: ArmPlant, dt: float = 1e-3, substeps: int = 1, x0=None):
+    def __init__(self, plant: ArmPlant, dt: float = 1e-3, substeps: int = 1, x0=None,
+                 jit=None):
         if not dt > 0.0:
             raise ValueError(f'dt must be > 0 s, got {dt}')
         if int(substeps) != substeps or substeps < 1:
@@ -167,7 +260,7 @@ class Simulation:
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.x0 = tuple(x0) if x0 is not None else initial_state()
-        self._step = make_arm_stepper(plant)
+        self._step = make_arm_stepper(plant, jit)   # jit: see make_arm_stepper
         self.reset()
 
     def reset(self, x0=None):

@@ -1,0 +1,247 @@
+"""Plumbing for benchmarks/run.py: processes, /proc sampling, probes, statistics.
+
+Nothing here is imported by the package or the tests. Every ROS process a
+benchmark starts is a child of run.py, on run.py's ROS_DOMAIN_ID with
+localhost discovery, logging to a file, and is stopped by its own PID
+(SIGINT, then SIGTERM, then SIGKILL).
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+import yaml
+
+from vsa_arm_control.config import NAMESPACE, find_params_file
+from vsa_arm_control.ros_common import make_executor
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+PAGE = os.sysconf('SC_PAGE_SIZE')
+
+
+# --- statistics ----------------------------------------------------------------
+
+def percentile(values, p):
+    """Linear-interpolated percentile (p in [0, 100]) of a list; nan when empty."""
+    if not values:
+        return math.nan
+    s = sorted(values)
+    pos = (len(s) - 1) * p / 100.0
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (pos - lo)
+
+
+def summary_us(values_ns):
+    """{'n', 'p50_us', 'p90_us', 'p99_us', 'max_us'} of durations in ns."""
+    us = [v * 1e-3 for v in values_ns]
+    return {'n': len(us), 'p50_us': percentile(us, 50), 'p90_us': percentile(us, 90),
+            'p99_us': percentile(us, 99), 'max_us': max(us) if us else math.nan}
+
+
+def machine_state():
+    """Load averages, uptime, CPU count, python and rclpy versions."""
+    with open('/proc/loadavg') as f:
+        load = [float(v) for v in f.read().split()[:3]]
+    with open('/proc/uptime') as f:
+        up = float(f.read().split()[0])
+    try:
+        from importlib.metadata import version
+        rclpy_version = version('ros-jazzy-rclpy')
+    except Exception:  # noqa: BLE001
+        rclpy_version = 'unknown'
+    return {'loadavg_1_5_15': load, 'uptime_s': round(up), 'cpus': os.cpu_count(),
+            'python': sys.version.split()[0], 'rclpy': rclpy_version}
+
+
+# --- /proc ---------------------------------------------------------------------------
+
+def cpu_seconds(pid):
+    """User + system CPU seconds of a process (its threads included)."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
+
+
+def memory_mb(pid):
+    """{'rss_mb', 'peak_rss_mb'} from /proc/<pid>/status."""
+    out = {}
+    with open(f'/proc/{pid}/status') as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                out['rss_mb'] = int(line.split()[1]) / 1024.0
+            elif line.startswith('VmHWM:'):
+                out['peak_rss_mb'] = int(line.split()[1]) / 1024.0
+    return out
+
+
+class CpuWindow:
+    """CPU share (fraction of one core) of several processes over a window."""
+
+    def __init__(self, pids: dict):
+        self.pids = dict(pids)            # label -> pid
+        self.start_cpu = {k: cpu_seconds(p) for k, p in self.pids.items()}
+        self.start_wall = time.monotonic()
+
+    def finish(self):
+        wall = time.monotonic() - self.start_wall
+        out = {}
+        for label, pid in self.pids.items():
+            entry = {'cpu_core': (cpu_seconds(pid) - self.start_cpu[label]) / wall}
+            entry.update(memory_mb(pid))
+            out[label] = entry
+        return out
+
+
+# --- parameters and processes -----------------------------------------------------
+
+def params_files(overrides: dict):
+    """[installed config, a temp file with ``overrides`` {node: {param: value}}]."""
+    doc = {f'{NAMESPACE}/{node}': {'ros__parameters': values}
+           for node, values in overrides.items()}
+    handle = tempfile.NamedTemporaryFile('w', prefix='vsa_arm_bench_', suffix='.yaml',
+                                         delete=False)
+    with handle:
+        yaml.safe_dump(doc, handle)
+    return [str(find_params_file()), handle.name]
+
+
+class Children:
+    """Child processes started by a benchmark; stopped by their PIDs only."""
+
+    def __init__(self, log_dir):
+        self.log_dir = log_dir
+        self.procs = {}
+
+    def start(self, label, argv, env=None):
+        log = open(os.path.join(self.log_dir, f'{label}.log'), 'ab')
+        self.procs[label] = subprocess.Popen(
+            argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            env=dict(os.environ, **(env or {})))
+        log.close()
+        return self.procs[label]
+
+    def pids(self):
+        return {label: p.pid for label, p in self.procs.items()}
+
+    def check_alive(self):
+        dead = {k: p.returncode for k, p in self.procs.items() if p.poll() is not None}
+        if dead:
+            raise RuntimeError(f'benchmark process(es) exited early: {dead} '
+                               f'(logs in {self.log_dir})')
+
+    def stop(self):
+        for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            for p in alive:
+                try:
+                    p.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+            end = time.monotonic() + wait
+            while time.monotonic() < end and any(p.poll() is None for p in alive):
+                time.sleep(0.02)
+            if all(p.poll() is not None for p in self.procs.values()):
+                break
+        self.procs = {}
+
+
+def node_proc_argv(*args):
+    """argv of benchmarks/node_proc.py (nodes in one process, see there)."""
+    return [sys.executable, os.path.join(HERE, 'node_proc.py'), *args]
+
+
+# --- the probe side (in run.py's own process) --------------------------------------
+
+class Ros:
+    """A private context + executor in this process, spun with spin_once."""
+
+    def __init__(self, executor_kind=None):
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = make_executor(self.context, executor_kind)
+        self.nodes = []
+
+    def node(self, name, namespace=NAMESPACE):
+        node = Node(name, namespace=namespace, context=self.context)
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def spin_for(self, seconds, every=None):
+        """Spin ``seconds``; call ``every()`` (returns nothing) between callbacks."""
+        end = time.monotonic() + seconds
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            self.executor.spin_once(timeout_sec=min(0.005, left))
+            if every is not None:
+                every()
+
+    def spin_until(self, predicate, timeout):
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        return True
+
+    def close(self):
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+class Rows(list):
+    """(receive time ns, stamp ns, msg) per message; ``.subscription`` feeds it."""
+
+
+def recorder(node, msg_type, topic, depth=1000):
+    """Subscribe; returns a Rows list of (receive time ns, stamp ns, msg)."""
+    rows = Rows()
+
+    def on_msg(msg):
+        rows.append((time.time_ns(), stamp_ns(msg), msg))
+    rows.subscription = node.create_subscription(msg_type, topic, on_msg,
+                                                 QoSProfile(depth=depth))
+    return rows
+
+
+def period_stats(stamps_ns, rate_hz, tolerance_s=0.5e-3):
+    """Loop-rate figures from the publish stamps of consecutive steps."""
+    period_ns = 1e9 / rate_hz
+    stamps = sorted(set(stamps_ns))
+    if len(stamps) < 3:
+        return {'error': 'fewer than 3 steps received'}
+    diffs = [b - a for a, b in zip(stamps, stamps[1:])]
+    errors = [abs(d - period_ns) for d in diffs]
+    span = stamps[-1] - stamps[0]
+    expected = int(round(span / period_ns)) + 1
+    # A lost cycle is a period that is not on time either: count against expected.
+    on_time = sum(1 for e in errors if e < tolerance_s * 1e9)
+    return {
+        'rate_nominal_hz': rate_hz,
+        'rate_achieved_hz': (len(stamps) - 1) / (span * 1e-9),
+        'steps_received': len(stamps),
+        'steps_expected': expected,
+        'lost_cycles': expected - len(stamps),
+        'on_time_fraction': on_time / max(expected - 1, 1),
+        'period_error_p50_us': percentile(errors, 50) * 1e-3,
+        'period_error_p99_us': percentile(errors, 99) * 1e-3,
+        'period_error_max_us': max(errors) * 1e-3,
+    }
