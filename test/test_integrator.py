@@ -78,12 +78,15 @@ def test_rk4_is_fourth_order():
     assert 15.0 < ratio < 17.0
 
 
+@pytest.mark.parametrize('jit', [False, True], ids=['python', 'numba'])
 @pytest.mark.parametrize('contact', [None, FLOOR])
 @pytest.mark.parametrize('substeps', [1, 3])
 @pytest.mark.parametrize('x0', [TAUT, SLACK, DROP])
-def test_fused_stepper_equals_generic_rk4(contact, substeps, x0):
+def test_fused_stepper_equals_generic_rk4(contact, substeps, x0, jit):
+    """Both forms of the one kernel: plain Python, and numba-compiled (CI installs it)."""
     plant = ArmPlant(ArmParams(), contact)
-    step = make_arm_stepper(plant)
+    step = make_arm_stepper(plant, jit=jit)
+    assert step.jit == jit
     u = (0.4, -0.3, 7.0, 0.1, 0.05, -0.02)
     x_fused = x_generic = x0
     for _ in range(30):

@@ -99,7 +99,6 @@ def main():
     parser.add_argument('--jit', choices=('both', 'on', 'off'), default='both',
                         help='stepper: plain Python (off), numba (on) or both')
     args = parser.parse_args()
-    params = ArmParams()
     cases = [('free motion', ContactParams(), 1), ('free motion', ContactParams(), 2),
              ('free motion', ContactParams(), 4),
              ('contact on (tip resting)', ContactParams(enabled=True, height=-0.40), 1),

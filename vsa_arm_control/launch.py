@@ -108,14 +108,12 @@ class SuiteMonitor(Node):
         super().__init__('vsa_arm_launch', namespace=namespace, context=context)
         self.q = None
         self.k = None
-        self.status = None
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
-        self.create_subscription(Float64MultiArray, 'joint_stiffness',
-                                 lambda m: setattr(self, 'k', list(m.data)), 10)
-        self.create_subscription(Float64MultiArray, 'decoupler/status',
-                                 lambda m: setattr(self, 'status', list(m.data)), 10)
         self.tty = sys.stdout.isatty()
+        if not quiet or demo:   # --quiet without --demo listens to nothing: no load
+            self.create_subscription(JointState, 'joint_states', self._on_joint_states, 1)
         if not quiet:
+            self.create_subscription(Float64MultiArray, 'joint_stiffness',
+                                     lambda m: setattr(self, 'k', list(m.data)), 1)
             self.create_timer(0.25 if self.tty else 2.0, self._print_status)
         if demo:
             self.setpoint_pub = self.create_publisher(JointState, 'joint_setpoint', 10)

@@ -259,10 +259,15 @@ class JointSimNode(Node):
             self.pub_clock.publish(Clock(clock=stamp))
         self.pub_joints.publish(joint_state(JOINTS, x[0:2], x[2:4], out.joint_torque, stamp))
         self.pub_motors.publish(joint_state(MOTORS, x[4:8], x[8:12], self._applied, stamp))
-        self.pub_stiffness.publish(float_array(out.stiffness, 'joints'))
-        self.pub_tension.publish(float_array(out.tension, 'motors'))
-        if self.sim.plant.contact.enabled:
-            self.pub_contact.publish(float_array(out.contact_force, 'xy'))
+        # The control loop needs only the two states above; the diagnostic
+        # outputs cost a message build + serialisation each (~40 us), so they
+        # are published on every step while someone listens and skipped otherwise.
+        for pub, values, label, wanted in (
+                (self.pub_stiffness, out.stiffness, 'joints', True),
+                (self.pub_tension, out.tension, 'motors', True),
+                (self.pub_contact, out.contact_force, 'xy', self.sim.plant.contact.enabled)):
+            if wanted and pub.get_subscription_count() > 0:
+                pub.publish(float_array(values, label))
 
     def _on_reset(self, request, response):
         self.sim.reset()
