@@ -8,7 +8,6 @@ localhost discovery, logging to a file, and is stopped by its own PID
 
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -21,6 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from vsa_arm_control.config import NAMESPACE, find_params_file
+from vsa_arm_control.launch import stop_processes
 from vsa_arm_control.ros_common import make_executor
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -140,18 +140,7 @@ class Children:
                                f'(logs in {self.log_dir})')
 
     def stop(self):
-        for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
-            for p in alive:
-                try:
-                    p.send_signal(sig)
-                except ProcessLookupError:
-                    pass
-            end = time.monotonic() + wait
-            while time.monotonic() < end and any(p.poll() is None for p in alive):
-                time.sleep(0.02)
-            if all(p.poll() is not None for p in self.procs.values()):
-                break
+        stop_processes(self.procs.values(), grace=5.0)
         self.procs = {}
 
 

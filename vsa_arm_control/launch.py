@@ -225,21 +225,26 @@ class ProcessSuite:
         return None
 
     def stop(self):
-        """SIGINT, then SIGTERM, then SIGKILL; returns when every child is gone."""
-        for sig, wait in ((signal.SIGINT, self.stop_timeout), (signal.SIGTERM, 2.0),
-                          (signal.SIGKILL, 2.0)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
-            for proc in alive:
-                try:
-                    proc.send_signal(sig)
-                except ProcessLookupError:
-                    pass
-            end = time.monotonic() + wait
-            while time.monotonic() < end and any(p.poll() is None for p in alive):
-                time.sleep(0.02)
-            if all(p.poll() is not None for p in self.procs.values()):
-                break
+        """Stop every child (see stop_processes) and remove the overrides file."""
+        stop_processes(self.procs.values(), self.stop_timeout)
         os.unlink(self.overrides)
+
+
+def stop_processes(procs, grace=5.0):
+    """SIGINT, then SIGTERM after ``grace`` s, then SIGKILL; returns when all are gone."""
+    procs = list(procs)
+    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        alive = [p for p in procs if p.poll() is None]
+        for proc in alive:
+            try:
+                proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        end = time.monotonic() + wait
+        while time.monotonic() < end and any(p.poll() is None for p in alive):
+            time.sleep(0.02)
+        if all(p.poll() is not None for p in procs):
+            return
 
 
 def build_in_process(context, namespace, specs=None):
