@@ -242,26 +242,32 @@ class Decoupler:
                 flags[j] |= FLAG_STIFFNESS_ADJUSTED
             if lo > hi:
                 flags[j] |= FLAG_INFEASIBLE
-        q_equilibrium = self.q_command + self.correction
-        if q_measured is not None:
-            q_equilibrium = q_equilibrium + self.damping_shift(k_eff, q_measured, dq_measured)
+        q_planned = self.q_command + self.correction
+        shift = np.zeros(2) if q_measured is None else \
+            self.damping_shift(k_eff, q_measured, dq_measured)
 
         theta = np.empty(4)
+        theta_planned = np.empty(4)
         motor_load = np.empty(4)
         rs, rj = params.actuator.motor_pulley_radius, params.actuator.joint_pulley_radius
         for j in range(2):
             k, t = float(k_eff[j]), float(load[j])
-            th1, th2 = decouple(params, float(q_equilibrium[j]), k, t)
+            th1, th2 = decouple(params, float(q_planned[j] + shift[j]), k, t)
             theta[2 * j], theta[2 * j + 1] = th1, th2
+            theta_planned[2 * j:2 * j + 2] = decouple(params, float(q_planned[j]), k, t)
             # Spring stretch at the commanded equilibrium: Rs S/2 +- RJ T/K.
             half, arm = 0.5 * rs * (th1 + th2), rj * t / k
             motor_load[2 * j] = rs * spring_force(params.spring, half + arm)
             motor_load[2 * j + 1] = rs * spring_force(params.spring, half - arm)
+        # theta_dot_d: the rate of the planned (slewed) trajectory. The damping
+        # shift is feedback on measured velocity; differencing it would feed
+        # measurement noise divided by dt (tiny for an update on a setpoint)
+        # forward as velocity.
         if self._theta_prev is None or dt <= 0.0:
             theta_rate = np.zeros(4)
         else:
-            theta_rate = (theta - self._theta_prev) / dt
-        self._theta_prev = theta
+            theta_rate = (theta_planned - self._theta_prev) / dt
+        self._theta_prev = theta_planned
         return DecouplerOutput(theta=theta, theta_rate=theta_rate, motor_load_torque=motor_load,
                                q_command=self.q_command.copy(), load_torque=load,
                                stiffness_effective=k_eff, stiffness_interval=intervals,

@@ -288,16 +288,17 @@ def main(argv=None):
     params_file = args.params_file or str(find_params_file())
     namespace = args.namespace
 
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
     context = rclpy.context.Context()
-    rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
-               signal_handler_options=SignalHandlerOptions.NO)
-    executor = make_executor(context)
+    executor = None
     nodes = []
     processes = None
     code = 0
     try:
+        signal.signal(signal.SIGINT, _on_signal)
+        signal.signal(signal.SIGTERM, _on_signal)
+        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        executor = make_executor(context)
         if args.single_process:
             nodes = build_in_process(context, namespace)
         else:
@@ -326,7 +327,8 @@ def main(argv=None):
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if processes is not None:
             processes.stop()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)

@@ -299,6 +299,11 @@ class MotorPidNode(Node):
             self._warn('stale_setpoint', f'motor_setpoint older than setpoint_timeout: '
                        f'holding {self.motor} at {position_d:.4f} rad')
             velocity_d = 0.0
+        if sample_ns == self._last_step_ns and not self._safe:
+            # The same sample again (joint_sim's lockstep republish while stalled):
+            # answer it with the torque already computed for it, no new PID step.
+            self._publish(self._state_sample_ns, self.pid.output)
+            return
         if self._last_step_ns is None:
             dt = 1.0 / self._rate                   # first sample after a (re)start
         else:

@@ -79,6 +79,8 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
 
     def request_stop(signum, _frame):
         stop.append(signum)
+        if len(stop) > 1:   # a second signal: something blocks, stop now
+            raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
