@@ -217,11 +217,13 @@ def test_damping_off_or_without_velocity_shifts_nothing():
     assert_allclose(Decoupler(P).damping_shift(np.array([5.0, 5.0]), [0.1, 0.1], None), 0.0)
 
 
-def test_theta_rate_is_the_planned_trajectory_not_the_damping_feedback():
-    """A jump in measured velocity moves theta_d (damping) but not theta_dot_d."""
+def test_theta_rate_is_differenced_over_at_least_a_millisecond():
+    """An update right after another (dt = 20 us) must not blow up theta_dot_d."""
     core = Decoupler(P, DecouplerConfig(damping_ratio=0.5))
     core.reset([0.4, 0.2], [5.0, 5.0])
-    core.update(0.002, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.0, 0.0])
-    out = core.update(2e-5, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.5, 0.0])
-    assert out.theta[0] != pytest.approx(decouple(P, 0.4, 5.0, out.load_torque[0])[0])
-    assert_allclose(out.theta_rate, 0.0, atol=1e-9)
+    before = core.update(0.002, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.0, 0.0])
+    out = core.update(2e-5, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.01, 0.0])
+    step = out.theta - before.theta
+    assert_allclose(out.theta_rate, step / 1e-3, rtol=1e-12)
+    # 50x less than differencing over the 20 us itself would give
+    assert np.max(np.abs(out.theta_rate)) <= np.max(np.abs(step)) / 2e-5 / 50 * (1 + 1e-12)

@@ -22,6 +22,8 @@ from .model import ArmParams, gravity_torques, mass_matrix, max_stretch, spring_
 
 POLICIES = ('nearest', 'reject')
 
+RATE_DT_MIN = 1e-3   # s, shortest interval theta_dot_d is differenced over
+
 # Bits of the per-joint flags field on decoupler/status.
 FLAG_STIFFNESS_ADJUSTED = 1   # requested K was outside the feasible interval
 FLAG_INFEASIBLE = 2           # no K keeps both tendons taut under this load
@@ -247,27 +249,26 @@ class Decoupler:
             self.damping_shift(k_eff, q_measured, dq_measured)
 
         theta = np.empty(4)
-        theta_planned = np.empty(4)
         motor_load = np.empty(4)
         rs, rj = params.actuator.motor_pulley_radius, params.actuator.joint_pulley_radius
         for j in range(2):
             k, t = float(k_eff[j]), float(load[j])
             th1, th2 = decouple(params, float(q_planned[j] + shift[j]), k, t)
             theta[2 * j], theta[2 * j + 1] = th1, th2
-            theta_planned[2 * j:2 * j + 2] = decouple(params, float(q_planned[j]), k, t)
             # Spring stretch at the commanded equilibrium: Rs S/2 +- RJ T/K.
             half, arm = 0.5 * rs * (th1 + th2), rj * t / k
             motor_load[2 * j] = rs * spring_force(params.spring, half + arm)
             motor_load[2 * j + 1] = rs * spring_force(params.spring, half - arm)
-        # theta_dot_d: the rate of the planned (slewed) trajectory. The damping
-        # shift is feedback on measured velocity; differencing it would feed
-        # measurement noise divided by dt (tiny for an update on a setpoint)
-        # forward as velocity.
+        # theta_dot_d: the difference of theta_d over at least RATE_DT_MIN. The
+        # damping shift's part of it is phase lead the damping loop needs (without
+        # it the loop goes unstable once delays grow); the floor keeps an update
+        # right after another (a setpoint just after a tick, dt ~ 10 us) from
+        # turning a small velocity change into a huge feed-forward.
         if self._theta_prev is None or dt <= 0.0:
             theta_rate = np.zeros(4)
         else:
-            theta_rate = (theta_planned - self._theta_prev) / dt
-        self._theta_prev = theta_planned
+            theta_rate = (theta - self._theta_prev) / max(dt, RATE_DT_MIN)
+        self._theta_prev = theta
         return DecouplerOutput(theta=theta, theta_rate=theta_rate, motor_load_torque=motor_load,
                                q_command=self.q_command.copy(), load_torque=load,
                                stiffness_effective=k_eff, stiffness_interval=intervals,
