@@ -228,6 +228,14 @@ class JointSimNode(Node):
     # --- stepping ------------------------------------------------------------
 
     def _on_timer(self):
+        # An overloaded EventsExecutor delivers the missed ticks of a late timer
+        # back to back (cf. rclcpp#2771). Stepping on each would advance the plant
+        # several periods with no controller callback in between, i.e. a
+        # multi-step loop delay, which destabilises the closed loop. Skip ticks
+        # closer than half a period to the last step: when the machine cannot
+        # keep up, simulated time runs slower than wall time instead.
+        if time.monotonic() - self._last_step_wall < 0.5 / self.rate:
+            return
         self._step()
 
     def _on_idle(self):
