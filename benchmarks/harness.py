@@ -10,17 +10,15 @@ import math
 import os
 import subprocess
 import sys
-import tempfile
 import time
 
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
-import yaml
 
 from vsa_arm_control.config import NAMESPACE, find_params_file
-from vsa_arm_control.launch import stop_processes
+from vsa_arm_control.launch import overrides_file, stop_processes
 from vsa_arm_control.ros_common import make_executor
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -106,13 +104,12 @@ class CpuWindow:
 
 def params_files(overrides: dict):
     """[installed config, a temp file with ``overrides`` {node: {param: value}}]."""
-    doc = {f'{NAMESPACE}/{node}': {'ros__parameters': values}
-           for node, values in overrides.items()}
-    handle = tempfile.NamedTemporaryFile('w', prefix='vsa_arm_bench_', suffix='.yaml',
-                                         delete=False)
-    with handle:
-        yaml.safe_dump(doc, handle)
-    return [str(find_params_file()), handle.name]
+    return [str(find_params_file()), overrides_file(overrides, NAMESPACE)]
+
+
+def params_args(files):
+    """``--ros-args --params-file F ...`` for these params files (later ones win)."""
+    return ['--ros-args'] + [a for f in files for a in ('--params-file', f)]
 
 
 class Children:

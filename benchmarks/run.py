@@ -90,7 +90,7 @@ def fmt(v, digits=0):
 
 def loop(ctx, layout, rate, executor=None):
     """decoupler -> 4 PIDs -> joint_sim -> back, free-running at ``rate``."""
-    from harness import CpuWindow, params_files, node_proc_argv, period_stats, recorder
+    from harness import CpuWindow, params_args, params_files, node_proc_argv, period_stats, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.config import NAMESPACE
     from vsa_arm_control.launch import suite
@@ -103,7 +103,7 @@ def loop(ctx, layout, rate, executor=None):
         if spec.name.endswith('_pid'):
             overrides[spec.name] = {**spec.parameters, 'rate': float(rate)}
     files = params_files(overrides)
-    ros_args = ['--ros-args'] + [a for f in files for a in ('--params-file', f)]
+    ros_args = params_args(files)
     env = {'VSA_ARM_EXECUTOR': executor}
     procs = ctx.children()
     try:
@@ -181,7 +181,7 @@ register('loop_multi_500hz_ste', loop, quick=False, layout='multi', rate=500, ex
 def latency_pid(ctx, executor=None):
     """motor_states -> motor_command of one motor_pid vs a bare relay, both fed the
     same 1 kHz motor_states messages, each in its own process."""
-    from harness import CpuWindow, node_proc_argv, params_files, recorder
+    from harness import CpuWindow, node_proc_argv, params_args, params_files, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.model import MOTORS
     from vsa_arm_control.ros_common import joint_state
@@ -189,7 +189,7 @@ def latency_pid(ctx, executor=None):
     executor = executor or ctx.executor
     env = {'VSA_ARM_EXECUTOR': executor}
     files = params_files({'shoulder_m1_pid': {'motor': 'shoulder_m1'}})
-    ros_args = ['--ros-args'] + [a for f in files for a in ('--params-file', f)]
+    ros_args = params_args(files)
     procs = ctx.children()
     try:
         procs.start('motor_pid', node_proc_argv('pid', 'shoulder_m1', *ros_args), env)
@@ -266,7 +266,7 @@ def latency_decoupler(ctx, executor=None, update_on_setpoint=True):
     answer is the first motor_setpoint whose angles change after the send
     (the measured state is static, so nothing else changes them).
     """
-    from harness import CpuWindow, node_proc_argv, params_files, recorder
+    from harness import CpuWindow, node_proc_argv, params_args, params_files, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.model import JOINTS, MOTORS
     from vsa_arm_control.ros_common import joint_state
@@ -276,7 +276,7 @@ def latency_decoupler(ctx, executor=None, update_on_setpoint=True):
     files = params_files({'decoupler': {'max_position_rate': 100.0,
                                         'max_stiffness_rate': 1000.0,
                                         'update_on_setpoint': update_on_setpoint}})
-    ros_args = ['--ros-args'] + [a for f in files for a in ('--params-file', f)]
+    ros_args = params_args(files)
     procs = ctx.children()
     try:
         procs.start('decoupler', node_proc_argv('decoupler', *ros_args), env)

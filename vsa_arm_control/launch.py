@@ -172,15 +172,15 @@ def _die_with_parent():
         pass
 
 
-def overrides_file(specs, namespace):
-    """A params file with each spec's own parameters under its full node name.
+def overrides_file(overrides, namespace):
+    """A params file with {node name: {parameter: value}} under each full node name.
 
     ``-p name:=value`` would lose against a node-specific entry of the main
     file (rcl: /ns/node beats the wildcard a bare -p becomes); a second
     ``--params-file`` with node-specific entries wins, being later.
     """
-    doc = {f'{namespace.rstrip("/")}/{s.name}': {'ros__parameters': dict(s.parameters)}
-           for s in specs if s.parameters}
+    doc = {f'{namespace.rstrip("/")}/{node}': {'ros__parameters': dict(values)}
+           for node, values in overrides.items() if values}
     handle = tempfile.NamedTemporaryFile('w', prefix='vsa_arm_overrides_', suffix='.yaml',
                                          delete=False)
     with handle:
@@ -194,7 +194,7 @@ class ProcessSuite:
     def __init__(self, specs, namespace, params_file, on_exit, max_restarts, stop_timeout):
         self.specs = {s.name: s for s in specs}
         self.namespace = namespace
-        self.overrides = overrides_file(specs, namespace)
+        self.overrides = overrides_file({s.name: s.parameters for s in specs}, namespace)
         self.params_files = [params_file, self.overrides]
         self.on_exit = on_exit
         self.max_restarts = max_restarts

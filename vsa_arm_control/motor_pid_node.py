@@ -242,25 +242,29 @@ class MotorPidNode(Node):
             raise ValueError(f'{field}: non-finite value {value} for {self.motor!r}')
         return value
 
-    def _on_setpoint(self, msg):
+    def _own_sample(self, msg, topic, warn_key, kept):
+        """(position, velocity or None) of this motor, or None after a throttled warning."""
         try:
-            position = self._own_entry(msg, 'position', required=True)
-            velocity = self._own_entry(msg, 'velocity', required=False)
+            return (self._own_entry(msg, 'position', required=True),
+                    self._own_entry(msg, 'velocity', required=False))
         except ValueError as exc:
-            self.rejected_counts['motor_setpoint'] += 1
-            self._warn('setpoint', f'motor_setpoint rejected (last good setpoint kept): {exc}')
+            self.rejected_counts[topic] += 1
+            self._warn(warn_key, f'{topic} rejected (last good {kept} kept): {exc}')
+            return None
+
+    def _on_setpoint(self, msg):
+        sample = self._own_sample(msg, 'motor_setpoint', 'setpoint', 'setpoint')
+        if sample is None:
             return
+        position, velocity = sample
         self._setpoint = (position, 0.0 if velocity is None else velocity)
         self._setpoint_rx_ns = self.get_clock().now().nanoseconds
 
     def _on_state(self, msg):
-        try:
-            position = self._own_entry(msg, 'position', required=True)
-            velocity = self._own_entry(msg, 'velocity', required=False)
-        except ValueError as exc:
-            self.rejected_counts['motor_states'] += 1
-            self._warn('state', f'motor_states rejected (last good state kept): {exc}')
+        sample = self._own_sample(msg, 'motor_states', 'state', 'state')
+        if sample is None:
             return
+        position, velocity = sample
         now_ns = self.get_clock().now().nanoseconds
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self._state = (position, velocity)
