@@ -223,7 +223,7 @@ def test_theta_rate_is_differenced_over_at_least_a_millisecond():
     core.reset([0.4, 0.2], [5.0, 5.0])
     before = core.update(0.002, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.0, 0.0])
     out = core.update(2e-5, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.01, 0.0])
-    step = out.theta - before.theta
+    step = np.subtract(out.theta, before.theta)
     assert_allclose(out.theta_rate, step / 1e-3, rtol=1e-12)
     # 50x less than differencing over the 20 us itself would give
     assert np.max(np.abs(out.theta_rate)) <= np.max(np.abs(step)) / 2e-5 / 50 * (1 + 1e-12)

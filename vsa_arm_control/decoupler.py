@@ -12,7 +12,7 @@ eq. 1 fit), the angle sum in [0, theta_sum_max] and the larger tension below
 spring.max_tension. Those bounds make a stiffness interval per load.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 
 import numpy as np
@@ -145,16 +145,24 @@ class DecouplerConfig:
 
 @dataclass
 class DecouplerOutput:
-    """One update: motor targets (th1, th2 per joint, motors order) and status."""
+    """One update: motor targets (th1, th2 per joint, motors order) and status.
 
-    theta: np.ndarray              # rad, [j0_m1, j0_m2, j1_m1, j1_m2]
-    theta_rate: np.ndarray         # rad/s, same order
-    motor_load_torque: np.ndarray  # N m, Rs F_i at the commanded equilibrium
-    q_command: np.ndarray          # rad, slewed q_d per joint (before correction)
-    load_torque: np.ndarray        # N m, T used per joint
-    stiffness_effective: np.ndarray
-    stiffness_interval: np.ndarray  # shape (2, 2): [K_min, K_max] per joint
-    flags: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=int))
+    Tuples of floats: the update runs at the control rate, and numpy on
+    2-element arrays cost more than the arithmetic (73 -> 22 us per update).
+    """
+
+    theta: tuple                 # rad, (j0_m1, j0_m2, j1_m1, j1_m2)
+    theta_rate: tuple            # rad/s, same order
+    motor_load_torque: tuple     # N m, Rs F_i at the commanded equilibrium
+    q_command: tuple             # rad, slewed q_d per joint (before correction)
+    load_torque: tuple           # N m, T used per joint
+    stiffness_effective: tuple   # N m/rad per joint
+    stiffness_interval: tuple    # ((K_min, K_max), (K_min, K_max)) per joint
+    flags: tuple = (0, 0)        # FLAG_* bits per joint
+
+
+def _slew_scalar(current, target, step):
+    return current + min(max(target - current, -step), step)
 
 
 class Decoupler:
@@ -171,9 +179,9 @@ class Decoupler:
             raise ValueError('; '.join(problems))
         self.params = params
         self.config = config
-        self.q_command = None
-        self.stiffness_command = None
-        self.correction = np.zeros(2)
+        self.q_command = None            # rad per joint, slewed toward q_d
+        self.stiffness_command = None    # N m/rad per joint, slewed toward K_d
+        self.correction = (0.0, 0.0)     # rad per joint, outer position correction
         self._theta_prev = None
 
     @property
@@ -182,17 +190,17 @@ class Decoupler:
 
     def reset(self, q_measured, stiffness_measured):
         """Start from the measured joint angles [rad] and stiffness [N m/rad]: no jump."""
-        self.q_command = np.array(q_measured, dtype=float)
-        k = np.asarray(stiffness_measured, dtype=float)
-        self.stiffness_command = np.clip(k, self.params.stiffness_min, self.params.stiffness_max)
-        self.correction = np.zeros(2)
+        lo, hi = self.params.stiffness_min, self.params.stiffness_max
+        self.q_command = tuple(float(q) for q in q_measured)
+        self.stiffness_command = tuple(min(max(float(k), lo), hi) for k in stiffness_measured)
+        self.correction = (0.0, 0.0)
         self._theta_prev = None
 
     def load_torques(self, q):
         """Torque the springs must supply at q [N m] (gravity, if compensated)."""
         if not self.config.gravity_compensation:
-            return np.zeros(2)
-        return gravity_torques(self.params, q[0], q[1])
+            return (0.0, 0.0)
+        return tuple(float(t) for t in gravity_torques(self.params, q[0], q[1]))
 
     def damping_shift(self, stiffness, q_measured, dq_measured):
         """Equilibrium shift [rad] that adds joint damping: -(D_add / K) q_dot.
@@ -204,75 +212,69 @@ class Decoupler:
         """
         zeta = self.config.damping_ratio
         if zeta <= 0.0 or dq_measured is None:
-            return np.zeros(2)
+            return (0.0, 0.0)
         m = mass_matrix(self.params, q_measured[1])
         passive = (self.params.upper_arm.damping, self.params.forearm.damping)
-        shift = np.empty(2)
+        shift = []
         for j in range(2):
-            added = max(2.0 * zeta * math.sqrt(stiffness[j] * m[j, j]) - passive[j], 0.0)
-            shift[j] = -added * dq_measured[j] / stiffness[j]
-        return shift
+            added = max(2.0 * zeta * math.sqrt(stiffness[j] * m[j][j]) - passive[j], 0.0)
+            shift.append(-added * dq_measured[j] / stiffness[j])
+        return tuple(shift)
 
     def update(self, dt, q_target, stiffness_target, q_measured=None,
                dq_measured=None) -> DecouplerOutput:
         """Advance the slewed commands by dt [s] and decouple them into motor angles.
 
         q_measured [rad] feeds the optional position correction, and with
-        dq_measured [rad/s] the damping injection. Scalar math per joint: this
-        runs at the control rate.
+        dq_measured [rad/s] the damping injection.
         """
         if not self.ready:
             raise RuntimeError('Decoupler.update before reset')
         cfg, params = self.config, self.params
-        self.q_command = slew(self.q_command, q_target, cfg.max_position_rate, dt)
-        self.stiffness_command = slew(self.stiffness_command, stiffness_target,
-                                      cfg.max_stiffness_rate, dt)
+        q_step, k_step = cfg.max_position_rate * dt, cfg.max_stiffness_rate * dt
+        self.q_command = q_cmd = tuple(
+            _slew_scalar(c, float(t), q_step) for c, t in zip(self.q_command, q_target))
+        self.stiffness_command = k_cmd = tuple(
+            _slew_scalar(c, float(t), k_step) for c, t in zip(self.stiffness_command,
+                                                               stiffness_target))
         if q_measured is not None and cfg.position_correction_gain > 0.0:
-            self.correction = np.clip(
-                self.correction + cfg.position_correction_gain * dt
-                * (self.q_command - np.asarray(q_measured, float)),
-                -cfg.position_correction_limit, cfg.position_correction_limit)
-        load = self.load_torques(self.q_command)
-        k_eff = np.empty(2)
-        intervals = np.empty((2, 2))
-        flags = np.zeros(2, dtype=int)
-        for j in range(2):
-            lo, hi = feasible_stiffness(params, float(load[j]))
-            intervals[j] = lo, hi
-            k_eff[j] = nearest_feasible(float(self.stiffness_command[j]), (lo, hi))
-            if k_eff[j] != self.stiffness_command[j]:
-                flags[j] |= FLAG_STIFFNESS_ADJUSTED
-            if lo > hi:
-                flags[j] |= FLAG_INFEASIBLE
-        q_planned = self.q_command + self.correction
-        shift = np.zeros(2) if q_measured is None else \
+            limit, gain = cfg.position_correction_limit, cfg.position_correction_gain * dt
+            self.correction = tuple(
+                min(max(c + gain * (qc - float(qm)), -limit), limit)
+                for c, qc, qm in zip(self.correction, q_cmd, q_measured))
+        load = self.load_torques(q_cmd)
+        intervals = tuple(feasible_stiffness(params, t) for t in load)
+        k_eff = tuple(nearest_feasible(k, iv) for k, iv in zip(k_cmd, intervals))
+        flags = tuple((FLAG_STIFFNESS_ADJUSTED if ke != kc else 0) | (FLAG_INFEASIBLE if lo > hi else 0)
+                      for ke, kc, (lo, hi) in zip(k_eff, k_cmd, intervals))
+        shift = (0.0, 0.0) if q_measured is None else \
             self.damping_shift(k_eff, q_measured, dq_measured)
 
-        theta = np.empty(4)
-        motor_load = np.empty(4)
+        theta, motor_load = [], []
         rs, rj = params.actuator.motor_pulley_radius, params.actuator.joint_pulley_radius
         for j in range(2):
-            k, t = float(k_eff[j]), float(load[j])
-            th1, th2 = decouple(params, float(q_planned[j] + shift[j]), k, t)
-            theta[2 * j], theta[2 * j + 1] = th1, th2
+            k, t = k_eff[j], load[j]
+            th1, th2 = decouple(params, q_cmd[j] + self.correction[j] + shift[j], k, t)
+            theta += [th1, th2]
             # Spring stretch at the commanded equilibrium: Rs S/2 +- RJ T/K.
             half, arm = 0.5 * rs * (th1 + th2), rj * t / k
-            motor_load[2 * j] = rs * spring_force(params.spring, half + arm)
-            motor_load[2 * j + 1] = rs * spring_force(params.spring, half - arm)
+            motor_load += [rs * spring_force(params.spring, half + arm),
+                           rs * spring_force(params.spring, half - arm)]
         # theta_dot_d: the difference of theta_d over at least RATE_DT_MIN. The
         # damping shift's part of it is phase lead the damping loop needs (without
         # it the loop goes unstable once delays grow); the floor keeps an update
         # right after another (a setpoint just after a tick, dt ~ 10 us) from
         # turning a small velocity change into a huge feed-forward.
         if self._theta_prev is None or dt <= 0.0:
-            theta_rate = np.zeros(4)
+            theta_rate = (0.0,) * 4
         else:
-            theta_rate = (theta - self._theta_prev) / max(dt, RATE_DT_MIN)
-        self._theta_prev = theta
-        return DecouplerOutput(theta=theta, theta_rate=theta_rate, motor_load_torque=motor_load,
-                               q_command=self.q_command.copy(), load_torque=load,
-                               stiffness_effective=k_eff, stiffness_interval=intervals,
-                               flags=flags)
+            h = max(dt, RATE_DT_MIN)
+            theta_rate = tuple((a - b) / h for a, b in zip(theta, self._theta_prev))
+        self._theta_prev = theta = tuple(theta)
+        return DecouplerOutput(theta=theta, theta_rate=theta_rate,
+                               motor_load_torque=tuple(motor_load), q_command=q_cmd,
+                               load_torque=load, stiffness_effective=k_eff,
+                               stiffness_interval=intervals, flags=flags)
 
 
 def stiffness_of_motors(params: ArmParams, theta1, theta2):

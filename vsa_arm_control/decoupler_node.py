@@ -44,8 +44,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .decoupler import Decoupler, DecouplerConfig, FLAG_HOLDING, POLICIES, \
     stiffness_of_motors, stiffness_rejection
-from .ros_common import declare_model_parameters, descriptor, float_array, joint_state, \
-    named_values, on_own_parameters, spin_nodes
+from .ros_common import clock_ns, declare_model_parameters, descriptor, float_array, \
+    named_values, on_own_parameters, read_joint_state, spin_nodes, stamp_parts
+from .wire import JointStateEncoder
 
 STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
                  'stiffness_min', 'stiffness_max', 'flags')
@@ -109,24 +110,29 @@ class DecouplerNode(Node):
         self.q_measured = None
         self.dq_measured = None
         self.theta_measured = None
-        self.last_setpoint_time = None
+        self.last_setpoint_ns = None    # node clock [ns] of the last good joint_setpoint
         self.holding = False
         self.dt = 1.0 / rate
         self._last_update = None        # time.monotonic() of the last published update
         self._last_setpoint_update = None   # ... of the last update run by a setpoint
-        self._joint_states_msg = None   # latest unparsed joint_states / motor_states
-        self._motor_states_msg = None
+        self._joint_states_raw = None   # latest unparsed joint_states / motor_states
+        self._motor_states_raw = None
 
         on_own_parameters(self, self._owns, self._validate, self._apply)
-        self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10)
+        # JointStates come in serialized (raw=True) and go out as bytes, through
+        # vsa_arm_control.wire: cheaper than rclpy message objects at these rates.
+        self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10,
+                                 raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
                                  self._on_stiffness_setpoint, 10)
         # Latest-value inputs: depth 1, so a busy executor never works through a backlog
         # of old states (a stale joint velocity destabilises the damping injection).
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 1)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 1,
+                                 raw=True)
         self._motor_states_sub = self.create_subscription(
-            JointState, 'motor_states', self._on_motor_states, 1)
+            JointState, 'motor_states', self._on_motor_states, 1, raw=True)
         self.motor_pub = self.create_publisher(JointState, 'motor_setpoint', 10)
+        self._motor_setpoint = JointStateEncoder(self.motors)
         self.status_pub = self.create_publisher(Float64MultiArray, 'decoupler/status', 10)
         self.timer = self.create_timer(self.dt, self._on_timer)
 
@@ -175,8 +181,9 @@ class DecouplerNode(Node):
     def _warn(self, text):
         self.get_logger().warning(text, throttle_duration_sec=THROTTLE_S)
 
-    def _on_joint_setpoint(self, msg):
+    def _on_joint_setpoint(self, raw):
         try:
+            msg = read_joint_state(raw)
             requested = named_values(msg.name, msg.position, self.joints, 'joint_setpoint.position')
         except ValueError as err:
             self._warn(f'joint_setpoint rejected: {err}; keeping the last good setpoint')
@@ -185,7 +192,7 @@ class DecouplerNode(Node):
             self._warn('joint_setpoint rejected: no joint names')
             return
         self.q_requested.update(requested)
-        self.last_setpoint_time = self.get_clock().now()
+        self.last_setpoint_ns = clock_ns(self.get_clock())
         self.holding = False
         if self.update_on_setpoint:
             now = time.monotonic()
@@ -210,15 +217,16 @@ class DecouplerNode(Node):
         if not result.successful:
             self._warn(f'stiffness_setpoint rejected: {result.reason}')
 
-    def _on_joint_states(self, msg):
-        self._joint_states_msg = msg
+    def _on_joint_states(self, raw):
+        self._joint_states_raw = raw
 
-    def _on_motor_states(self, msg):
+    def _on_motor_states(self, raw):
         if not self.core.ready:
-            self._motor_states_msg = msg
+            self._motor_states_raw = raw
 
-    def _parse_joint_states(self, msg):
+    def _parse_joint_states(self, raw):
         try:
+            msg = read_joint_state(raw)
             values = named_values(msg.name, msg.position, msg.name, 'joint_states.position')
             q = [values[j] for j in self.joints]
             dq = None
@@ -229,8 +237,9 @@ class DecouplerNode(Node):
         except (ValueError, KeyError) as err:
             self._warn(f'joint_states rejected: {err}')
 
-    def _parse_motor_states(self, msg):
+    def _parse_motor_states(self, raw):
         try:
+            msg = read_joint_state(raw)
             values = named_values(msg.name, msg.position, msg.name, 'motor_states.position')
             self.theta_measured = [values[m] for m in self.motors]
         except (ValueError, KeyError) as err:
@@ -243,13 +252,13 @@ class DecouplerNode(Node):
 
     def _update(self, dt=None):
         """One update: slew by dt [s] (default 1/rate), decouple, publish."""
-        if self._joint_states_msg is not None:
-            self._parse_joint_states(self._joint_states_msg)
-            self._joint_states_msg = None
+        if self._joint_states_raw is not None:
+            self._parse_joint_states(self._joint_states_raw)
+            self._joint_states_raw = None
         if not self.core.ready:
-            if self._motor_states_msg is not None:
-                self._parse_motor_states(self._motor_states_msg)
-                self._motor_states_msg = None
+            if self._motor_states_raw is not None:
+                self._parse_motor_states(self._motor_states_raw)
+                self._motor_states_raw = None
             if self.q_measured is None or self.theta_measured is None:
                 return  # nothing to hold yet: publish nothing rather than a guess
             th = self.theta_measured
@@ -261,7 +270,7 @@ class DecouplerNode(Node):
             self.destroy_subscription(self._motor_states_sub)
             self.q_hold = list(self.core.q_command)
         if self.q_requested and self.command_timeout > 0.0 and not self.holding:
-            age = (self.get_clock().now() - self.last_setpoint_time).nanoseconds * 1e-9
+            age = (clock_ns(self.get_clock()) - self.last_setpoint_ns) * 1e-9
             if age > self.command_timeout:
                 self.holding = True
                 self.q_hold = list(self.core.q_command)
@@ -273,7 +282,7 @@ class DecouplerNode(Node):
         out = self.core.update(self.dt if dt is None else dt, q_target,
                                self.stiffness_target, self.q_measured,
                                self.dq_measured)
-        if out.flags.any():
+        if any(out.flags):
             for j, joint in enumerate(self.joints):
                 if out.flags[j]:
                     lo, hi = out.stiffness_interval[j]
@@ -281,18 +290,19 @@ class DecouplerNode(Node):
                                f'not feasible under {out.load_torque[j]:.3g} N m load '
                                f'(feasible [{lo:.3g}, {hi:.3g}]); using '
                                f'{out.stiffness_effective[j]:.3g}')
-        stamp = self.get_clock().now().to_msg()
-        self.motor_pub.publish(joint_state(self.motors, out.theta, out.theta_rate,
-                                           out.motor_load_torque, stamp=stamp))
+        self.motor_pub.publish(self._motor_setpoint.encode(
+            *stamp_parts(clock_ns(self.get_clock())), out.theta, out.theta_rate,
+            out.motor_load_torque))
         self._last_update = time.monotonic()
-        self.status_pub.publish(self._status(out))
+        if self.status_pub.get_subscription_count() > 0:   # ~30 us a message, so on demand
+            self.status_pub.publish(self._status(out))
 
     def _status(self, out):
         rows = []
         for j in range(len(self.joints)):
             flags = int(out.flags[j]) | (FLAG_HOLDING if self.holding else 0)
             rows += [out.q_command[j], self.stiffness_target[j], out.stiffness_effective[j],
-                     out.stiffness_interval[j, 0], out.stiffness_interval[j, 1], float(flags)]
+                     *out.stiffness_interval[j], float(flags)]
         msg = float_array(rows)
         n = len(STATUS_FIELDS)
         msg.layout.dim = [

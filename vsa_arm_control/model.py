@@ -312,8 +312,9 @@ def gravity_torques(params: ArmParams, q_shoulder, q_elbow):
     G1 = g (m1 c1 + m2 l1) sin q1 + g m2 c2 sin(q1 + q2),  G2 = g m2 c2 sin(q1 + q2).
     """
     u, f, g = params.upper_arm, params.forearm, params.gravity
-    outer = g * f.mass * f.com * np.sin(q_shoulder + q_elbow)
-    shoulder = g * (u.mass * u.com + f.mass * u.length) * np.sin(q_shoulder) + outer
+    sin = math.sin if isinstance(q_shoulder + q_elbow, float) else np.sin
+    outer = g * f.mass * f.com * sin(q_shoulder + q_elbow)
+    shoulder = g * (u.mass * u.com + f.mass * u.length) * sin(q_shoulder) + outer
     return np.array([shoulder, outer])
 
 

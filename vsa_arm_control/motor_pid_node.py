@@ -53,7 +53,6 @@ from dataclasses import fields
 import math
 import time
 
-from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -61,8 +60,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .pid import ANTIWINDUP_STRATEGIES, Gains, Pid, gains_errors, gains_with
-from .ros_common import descriptor, float_array, joint_state, \
-    on_own_parameters, spin_nodes
+from .ros_common import clock_ns, descriptor, float_array, on_own_parameters, \
+    read_joint_state, spin_nodes, stamp_parts
+from .wire import JointStateEncoder
 
 PID_STATE_FIELDS = ('error', 'p', 'i', 'd', 'output', 'feedforward', 'unsaturated')
 TRIGGERS = ('motor_state', 'timer')
@@ -144,12 +144,15 @@ class MotorPidNode(Node):
         self.rejected_counts = {'motor_setpoint': 0, 'motor_states': 0}
 
         self.command_pub = self.create_publisher(JointState, 'motor_command', 10)
+        self._command = JointStateEncoder([self.motor], fields=('effort',))
         self.state_pub = self.create_publisher(Float64MultiArray, '~/pid_state', 10)
         # Depth 1: a late controller wants the newest sample, not a backlog.
+        # raw=True: serialized JointStates, read by vsa_arm_control.wire (cheaper
+        # than rclpy's message objects at 1 kHz).
         self.create_subscription(JointState, 'motor_setpoint', self._on_setpoint,
-                                 QoSProfile(depth=1))
+                                 QoSProfile(depth=1), raw=True)
         self.create_subscription(JointState, 'motor_states', self._on_state,
-                                 QoSProfile(depth=1))
+                                 QoSProfile(depth=1), raw=True)
         self._timer = None
         self._make_timer()
         on_own_parameters(self, self._owns, self._validate, self._apply)
@@ -242,39 +245,40 @@ class MotorPidNode(Node):
             raise ValueError(f'{field}: non-finite value {value} for {self.motor!r}')
         return value
 
-    def _own_sample(self, msg, topic, warn_key, kept):
-        """(position, velocity or None) of this motor, or None after a throttled warning."""
+    def _own_sample(self, raw, topic, warn_key, kept):
+        """(stamp [ns], position, velocity or None) of this motor from a serialized
+        JointState, or None after a throttled warning."""
         try:
-            return (self._own_entry(msg, 'position', required=True),
+            msg = read_joint_state(raw)
+            return (msg.stamp_ns, self._own_entry(msg, 'position', required=True),
                     self._own_entry(msg, 'velocity', required=False))
         except ValueError as exc:
             self.rejected_counts[topic] += 1
             self._warn(warn_key, f'{topic} rejected (last good {kept} kept): {exc}')
             return None
 
-    def _on_setpoint(self, msg):
-        sample = self._own_sample(msg, 'motor_setpoint', 'setpoint', 'setpoint')
+    def _on_setpoint(self, raw):
+        sample = self._own_sample(raw, 'motor_setpoint', 'setpoint', 'setpoint')
         if sample is None:
             return
-        position, velocity = sample
+        _stamp, position, velocity = sample
         self._setpoint = (position, 0.0 if velocity is None else velocity)
-        self._setpoint_rx_ns = self.get_clock().now().nanoseconds
+        self._setpoint_rx_ns = clock_ns(self.get_clock())
 
-    def _on_state(self, msg):
-        sample = self._own_sample(msg, 'motor_states', 'state', 'state')
+    def _on_state(self, raw):
+        sample = self._own_sample(raw, 'motor_states', 'state', 'state')
         if sample is None:
             return
-        position, velocity = sample
-        now_ns = self.get_clock().now().nanoseconds
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp_ns, position, velocity = sample
+        rx_ns = clock_ns(self.get_clock())
         self._state = (position, velocity)
-        self._state_sample_ns = stamp_ns if stamp_ns > 0 else now_ns
-        self._state_rx_ns = now_ns
+        self._state_sample_ns = stamp_ns if stamp_ns > 0 else rx_ns
+        self._state_rx_ns = rx_ns
         if self.trigger == 'motor_state':
-            self._control(self._state_sample_ns, now_ns)
+            self._control(self._state_sample_ns, rx_ns)
 
     def _on_timer(self):
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = clock_ns(self.get_clock())
         if self.trigger == 'timer':
             self._control(now_ns, now_ns)          # dt = tick interval, newest state
         elif not self._state_fresh(now_ns):
@@ -329,9 +333,7 @@ class MotorPidNode(Node):
         self._publish(stamp_ns, 0.0)
 
     def _publish(self, stamp_ns, torque):
-        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        stamp = Time(sec=sec, nanosec=nanosec)
-        self.command_pub.publish(joint_state([self.motor], effort=[torque], stamp=stamp))
+        self.command_pub.publish(self._command.encode(*stamp_parts(stamp_ns), (torque,)))
         if self.state_pub.get_subscription_count() > 0:
             self.state_pub.publish(float_array(self.pid.terms, label=','.join(PID_STATE_FIELDS)))
 

@@ -10,6 +10,7 @@ import signal
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, \
     SetParametersResult
@@ -17,6 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .model import ArmParams, flatten, validation_errors, with_overrides
+from .wire import JointStateData, UnsupportedEncapsulation, decode_joint_state
 
 EXECUTOR_ENV = 'VSA_ARM_EXECUTOR'
 
@@ -86,6 +88,12 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
     signal.signal(signal.SIGTERM, request_stop)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()
+
+    def on_shutdown():
+        stop.append('context shut down')
+    # The loop checks this flag, not context.ok() (3 us per event, at ~13 000
+    # events/s in the single-process suite). The context keeps a weak reference.
+    context.on_shutdown(on_shutdown)
     nodes = []
     executor = None
     try:
@@ -97,7 +105,7 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         # EventsExecutor.spin() runs no callbacks in a console-script process and
         # ignores signals, while spin_once() runs at full rate (measured: a 1 kHz
         # timer, 2614 calls in 2.6 s).
-        while not stop and context.ok():
+        while not stop:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -176,6 +184,32 @@ def joint_state(names, position=(), velocity=(), effort=(), stamp=None) -> Joint
     msg.velocity = [float(v) for v in velocity]
     msg.effort = [float(v) for v in effort]
     return msg
+
+
+def read_joint_state(raw: bytes) -> JointStateData:
+    """The content of a JointState taken with ``raw=True`` (see vsa_arm_control.wire).
+
+    Plain CDR is read by wire.decode_joint_state; any other encapsulation goes
+    through rclpy. Raises ValueError for a malformed message.
+    """
+    try:
+        return decode_joint_state(raw)
+    except UnsupportedEncapsulation:
+        msg = deserialize_message(raw, JointState)
+        return JointStateData(msg.header.stamp.sec, msg.header.stamp.nanosec,
+                              msg.header.frame_id, tuple(msg.name), tuple(msg.position),
+                              tuple(msg.velocity), tuple(msg.effort))
+
+
+def clock_ns(clock) -> int:
+    """``clock.now().nanoseconds`` (ROS or sim time) without building an rclpy
+    Time: 1.4 us instead of 6 us, which counts in a 1 kHz callback."""
+    return clock.handle.get_now().nanoseconds
+
+
+def stamp_parts(total_ns: int):
+    """(sec, nanosec) of a time in integer nanoseconds (builtin_interfaces/Time)."""
+    return divmod(int(total_ns), 1_000_000_000)
 
 
 def float_array(values, label='') -> Float64MultiArray:

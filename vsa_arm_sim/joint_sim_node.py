@@ -48,8 +48,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from vsa_arm_control.ros_common import declare_model_parameters, descriptor, float_array, \
-    joint_state, named_values, on_own_parameters, spin_nodes
+from vsa_arm_control.ros_common import clock_ns, declare_model_parameters, descriptor, \
+    float_array, named_values, on_own_parameters, read_joint_state, spin_nodes, stamp_parts
+from vsa_arm_control.wire import JointStateEncoder
 from .integrator import Simulation
 from .plant import ArmPlant, ContactParams, JOINTS, MOTORS, initial_state
 
@@ -83,10 +84,6 @@ def validate(values: dict):
         if errors:
             return '; '.join(errors)
     return None
-
-
-def _stamp(total_ns: int) -> Time:
-    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
 
 
 class JointSimNode(Node):
@@ -144,13 +141,16 @@ class JointSimNode(Node):
         self._last_step_wall = time.monotonic()
 
         on_own_parameters(self, lambda n: n in RUNTIME_PARAMETERS, validate, self._apply)
+        # The two states go out as bytes (vsa_arm_control.wire), commands come in raw.
         self.pub_joints = self.create_publisher(JointState, 'joint_states', 10)
         self.pub_motors = self.create_publisher(JointState, 'motor_states', 10)
+        self._joint_states_out = JointStateEncoder(JOINTS)
+        self._motor_states_out = JointStateEncoder(MOTORS)
         self.pub_stiffness = self.create_publisher(Float64MultiArray, 'joint_stiffness', 10)
         self.pub_tension = self.create_publisher(Float64MultiArray, 'spring_tension', 10)
         self.pub_contact = self.create_publisher(Float64MultiArray, 'contact_force', 10)
         self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
-        self.create_subscription(JointState, 'motor_command', self._on_command, 10)
+        self.create_subscription(JointState, 'motor_command', self._on_command, 10, raw=True)
         self.create_subscription(Float64MultiArray, 'external_torque', self._on_external, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         if self.lockstep:
@@ -191,8 +191,9 @@ class JointSimNode(Node):
 
     # --- inputs --------------------------------------------------------------
 
-    def _on_command(self, msg: JointState):
+    def _on_command(self, raw: bytes):
         try:
+            msg = read_joint_state(raw)
             values = named_values(msg.name, msg.effort, MOTORS, field='effort')
         except ValueError as err:
             self.get_logger().warning(f'motor_command rejected: {err}',
@@ -260,13 +261,15 @@ class JointSimNode(Node):
         x = self.sim.x
         out = self.sim.plant.outputs(x)
         if self.lockstep or self.publish_clock:
-            stamp = _stamp(round(self._clock_steps * self._period_ns))
+            sec, nanosec = stamp_parts(round(self._clock_steps * self._period_ns))
         else:
-            stamp = self.get_clock().now().to_msg()
+            sec, nanosec = stamp_parts(clock_ns(self.get_clock()))
         if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=stamp))
-        self.pub_joints.publish(joint_state(JOINTS, x[0:2], x[2:4], out.joint_torque, stamp))
-        self.pub_motors.publish(joint_state(MOTORS, x[4:8], x[8:12], self._applied, stamp))
+            self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+        self.pub_joints.publish(
+            self._joint_states_out.encode(sec, nanosec, x[0:2], x[2:4], out.joint_torque))
+        self.pub_motors.publish(
+            self._motor_states_out.encode(sec, nanosec, x[4:8], x[8:12], self._applied))
         # The control loop needs only the two states above; the diagnostic
         # outputs cost a message build + serialisation each (~40 us), so they
         # are published on every step while someone listens and skipped otherwise.
