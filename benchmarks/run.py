@@ -180,7 +180,8 @@ register('loop_multi_500hz_ste', loop, quick=False, layout='multi', rate=500, ex
 
 def latency_pid(ctx, executor=None):
     """motor_states -> motor_command of one motor_pid vs a bare relay, both fed the
-    same 1 kHz motor_states messages, each in its own process."""
+    same 1 kHz motor_states messages, each in its own process. A third process,
+    a relay of the serialized bytes (raw=True), shows rclpy's own floor."""
     from harness import CpuWindow, node_proc_argv, params_args, params_files, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.model import MOTORS
@@ -196,10 +197,13 @@ def latency_pid(ctx, executor=None):
         # The PID's QoS: motor_states depth 1 in, motor_command depth 10 out.
         procs.start('relay', node_proc_argv('relay', 'motor_states', 'relay/motor_states',
                                             '1', '10', *ros_args), env)
+        procs.start('raw relay', node_proc_argv('relay', 'motor_states', 'relay_raw/motor_states',
+                                                '1', '10', 'raw', *ros_args), env)
         ros = ctx.ros()
         probe = ros.node('bench_probe')
         node_out = recorder(probe, JointState, 'motor_command')
         relay_out = recorder(probe, JointState, 'relay/motor_states')
+        raw_out = recorder(probe, JointState, 'relay_raw/motor_states')
         state_pub = probe.create_publisher(JointState, 'motor_states', 10)
         setpoint_pub = probe.create_publisher(JointState, 'motor_setpoint', 10)
         n = [0]
@@ -212,7 +216,7 @@ def latency_pid(ctx, executor=None):
             if n[0] % 100 == 1:
                 setpoint_pub.publish(joint_state(MOTORS, [0.5] * 4, [0.0] * 4))
         probe.create_timer(1e-3, publish_state)
-        ok = ros.spin_until(lambda: node_out and relay_out and
+        ok = ros.spin_until(lambda: node_out and relay_out and raw_out and
                             setpoint_pub.get_subscription_count() > 0, 60.0)
         procs.check_alive()
         if not ok:
@@ -221,6 +225,7 @@ def latency_pid(ctx, executor=None):
         sent0 = n[0]
         node_out.clear()
         relay_out.clear()
+        raw_out.clear()
         window = CpuWindow(procs.pids())
         ros.spin_for(ctx.duration)
         usage = window.finish()
@@ -228,8 +233,14 @@ def latency_pid(ctx, executor=None):
     finally:
         for f in files[1:]:
             os.unlink(f)
-    return latency_figures('motor_states -> motor_command (motor_pid)', node_out, relay_out,
-                           sent, executor, usage=usage)
+    out = latency_figures('motor_states -> motor_command (motor_pid)', node_out, relay_out,
+                          sent, executor, usage=usage)
+    from harness import summary_us
+    out['raw_relay'] = raw = summary_us([r[0] - r[1] for r in raw_out])
+    out['table'].insert(3, ('raw relay p50/p90/p99 (floor)',
+                            f'{fmt(raw["p50_us"])} / {fmt(raw["p90_us"])} / '
+                            f'{fmt(raw["p99_us"])} us ({raw["n"]} of {sent})'))
+    return out
 
 
 def latency_figures(label, node_rows, relay_rows, sent, executor, node_lat=None, usage=None):

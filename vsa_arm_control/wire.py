@@ -146,7 +146,7 @@ def decode_joint_state(buf) -> JointStateData:
                 off += -off % 4
             else:
                 arrays.append(())
-    except struct.error as exc:
+    except (struct.error, IndexError) as exc:
         raise ValueError(f'JointState: truncated message ({exc})') from None
     except UnicodeDecodeError as exc:
         raise ValueError(f'JointState: a string is not UTF-8 ({exc})') from None
