@@ -52,7 +52,8 @@ class Rig:
         ros.wait_for_subscribers(self.setpoint_pub)
         ros.wait_for_subscribers(self.state_pub)
         ros.wait_for_publishers(self.probe, '/vsa_arm/motor_command')
-        assert ros.spin_until(lambda: self.node.state_pub.get_subscription_count() > 0)
+        # pid_state is published while subscribed: wait until the node knows of us.
+        assert ros.spin_until(lambda: self.node.pid_state_listeners.count > 0)
         self.k = 0
 
     def send_setpoint(self, position, velocity=0.0, motors=MOTORS):

@@ -94,6 +94,18 @@ def test_the_name_cache_keeps_publishers_apart():
         assert decode_joint_state(a).effort == (1.0, 2.0)
 
 
+def test_the_layout_cache_follows_changing_field_lengths():
+    """Same names, other fields filled: the cached layout must not be reused blindly."""
+    names = ['p', 'q']
+    efforts = JointStateEncoder(names, ('effort',)).encode(0, 1, [1.0, 2.0])
+    full = JointStateEncoder(names).encode(0, 2, [3.0, 4.0], [5.0, 6.0], [7.0, 8.0])
+    for _ in range(3):
+        assert decode_joint_state(efforts) == JointStateData(0, 1, '', ('p', 'q'), (), (),
+                                                             (1.0, 2.0))
+        assert decode_joint_state(full) == JointStateData(0, 2, '', ('p', 'q'), (3.0, 4.0),
+                                                          (5.0, 6.0), (7.0, 8.0))
+
+
 def test_junk_in_padding_is_ignored():
     """rclpy leaves padding bytes unset; only the fields count."""
     raw = bytearray(JointStateEncoder(['elbow_m1'], ('position', 'effort')).encode(

@@ -45,7 +45,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from .decoupler import Decoupler, DecouplerConfig, FLAG_HOLDING, POLICIES, \
     stiffness_of_motors, stiffness_rejection
 from .ros_common import clock_ns, declare_model_parameters, descriptor, float_array, \
-    named_values, on_own_parameters, read_joint_state, spin_nodes, stamp_parts
+    named_values, on_demand_publisher, on_own_parameters, read_joint_state, spin_nodes, \
+    stamp_parts
 from .wire import JointStateEncoder
 
 STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
@@ -133,7 +134,8 @@ class DecouplerNode(Node):
             JointState, 'motor_states', self._on_motor_states, 1, raw=True)
         self.motor_pub = self.create_publisher(JointState, 'motor_setpoint', 10)
         self._motor_setpoint = JointStateEncoder(self.motors)
-        self.status_pub = self.create_publisher(Float64MultiArray, 'decoupler/status', 10)
+        self.status_pub, self._status_listeners = on_demand_publisher(
+            self, Float64MultiArray, 'decoupler/status')
         self.timer = self.create_timer(self.dt, self._on_timer)
 
     # --- parameters ---------------------------------------------------------
@@ -294,7 +296,7 @@ class DecouplerNode(Node):
             *stamp_parts(clock_ns(self.get_clock())), out.theta, out.theta_rate,
             out.motor_load_torque))
         self._last_update = time.monotonic()
-        if self.status_pub.get_subscription_count() > 0:   # ~30 us a message, so on demand
+        if self._status_listeners.count:      # ~30 us a message: only while subscribed
             self.status_pub.publish(self._status(out))
 
     def _status(self, out):

@@ -60,8 +60,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .pid import ANTIWINDUP_STRATEGIES, Gains, Pid, gains_errors, gains_with
-from .ros_common import clock_ns, descriptor, float_array, on_own_parameters, \
-    read_joint_state, spin_nodes, stamp_parts
+from .ros_common import clock_ns, descriptor, float_array, on_demand_publisher, \
+    on_own_parameters, read_joint_state, spin_nodes, stamp_parts
 from .wire import JointStateEncoder
 
 PID_STATE_FIELDS = ('error', 'p', 'i', 'd', 'output', 'feedforward', 'unsaturated')
@@ -145,7 +145,8 @@ class MotorPidNode(Node):
 
         self.command_pub = self.create_publisher(JointState, 'motor_command', 10)
         self._command = JointStateEncoder([self.motor], fields=('effort',))
-        self.state_pub = self.create_publisher(Float64MultiArray, '~/pid_state', 10)
+        self.state_pub, self.pid_state_listeners = on_demand_publisher(
+            self, Float64MultiArray, '~/pid_state')
         # Depth 1: a late controller wants the newest sample, not a backlog.
         # raw=True: serialized JointStates, read by vsa_arm_control.wire (cheaper
         # than rclpy's message objects at 1 kHz).
@@ -334,7 +335,7 @@ class MotorPidNode(Node):
 
     def _publish(self, stamp_ns, torque):
         self.command_pub.publish(self._command.encode(*stamp_parts(stamp_ns), (torque,)))
-        if self.state_pub.get_subscription_count() > 0:
+        if self.pid_state_listeners.count:
             self.state_pub.publish(float_array(self.pid.terms, label=','.join(PID_STATE_FIELDS)))
 
 

@@ -90,6 +90,8 @@ class Gains:
 
 
 def _is_number(value) -> bool:
+    if type(value) is float:        # the per-sample case: skip the slower ABC check
+        return math.isfinite(value)
     return isinstance(value, numbers.Real) and not isinstance(value, bool) \
         and math.isfinite(value)
 

@@ -9,6 +9,7 @@ import os
 import signal
 
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
@@ -170,6 +171,30 @@ def on_own_parameters(node, owns, validate, apply):
 
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(post_set)
+
+
+# --- publishers ----------------------------------------------------------------
+
+class Listeners:
+    """How many subscriptions a publisher has, kept up to date by its matched event.
+
+    For outputs published only while someone listens (diagnostics at the loop
+    rate): reading ``count`` is free, get_subscription_count() costs ~2 us.
+    """
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, info):
+        self.count = info.current_count
+
+
+def on_demand_publisher(node, msg_type, topic, qos=10):
+    """(publisher, Listeners) for a topic worth publishing only while subscribed."""
+    listeners = Listeners()
+    publisher = node.create_publisher(msg_type, topic, qos,
+                                      event_callbacks=PublisherEventCallbacks(matched=listeners))
+    return publisher, listeners
 
 
 # --- messages ----------------------------------------------------------------

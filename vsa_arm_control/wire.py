@@ -65,8 +65,8 @@ class _Reader:
 
 
 _READERS = {key: _Reader(order) for key, order in _BYTE_ORDER.items()}
-# (bytes from the frame_id up to the first count, frame_id, names, offset after
-# them) of recent messages. Replaced, never changed in place, so a reader in
+# (bytes from the frame_id up to the first count, byte order, frame_id, names,
+# offset after them, field lengths, Struct of the rest) of recent messages. Replaced, never changed in place, so a reader in
 # another thread never sees it change under it.
 _LAYOUTS = ()
 _MAX_LAYOUTS = 16
@@ -106,6 +106,39 @@ def _remember(layout):
     _LAYOUTS = (layout,) + _LAYOUTS[:_MAX_LAYOUTS - 1]
 
 
+def _parse_arrays(buf, off, reader):
+    """The three double sequences from the position count at ``off``."""
+    u32 = reader.u32
+    arrays = []
+    for _ in range(3):
+        (n,) = u32(buf, off)
+        off += 4
+        if n:
+            off += -(off - _ORIGIN) % 8
+            if off + 8 * n > len(buf):
+                raise ValueError(f'JointState: {n} doubles run past the end')
+            arrays.append(reader.double_array(n)(buf, off))
+            off += 8 * n
+            off += -off % 4
+        else:
+            arrays.append(())
+    return arrays
+
+
+def _tail_struct(order, off, counts):
+    """One Struct for the three counts and their doubles, from ``off`` on."""
+    fmt = [order]
+    for n in counts:
+        pad = -off % 4
+        fmt.append(f'{pad}xI' if pad else 'I')
+        off += pad + 4
+        if n:
+            pad = -(off - _ORIGIN) % 8
+            fmt.append(f'{pad}x{n}d' if pad else f'{n}d')
+            off += pad + 8 * n
+    return struct.Struct(''.join(fmt))
+
+
 def decode_joint_state(buf) -> JointStateData:
     """JointStateData from a serialized sensor_msgs/JointState (bytes-like).
 
@@ -118,39 +151,35 @@ def decode_joint_state(buf) -> JointStateData:
     if reader is None:
         raise UnsupportedEncapsulation(f'JointState: encapsulation {buf[0:4]!r} '
                                        'is not plain CDR')
-    u32 = reader.u32
     try:
         sec, nanosec = reader.stamp(buf, 4)
-        # A publisher sends the same frame_id and names every time: the bytes
-        # from offset 12 up to the first count key the decoded strings. (Offsets
-        # are absolute; 4-alignment from the CDR origin at 4 is the same as from
-        # 0, 8-alignment is not.) rclpy leaves junk in padding bytes, so its
-        # messages may miss; ours (zero padding) hit.
-        for key, frame_id, names, off in _LAYOUTS:
-            if buf.startswith(key, 12):
-                break
-        else:
-            frame_id, names, off, clean = _parse_names(buf, u32)
-            if clean:       # rclpy's junk padding would never match again
-                _remember((buf[12:off], frame_id, names, off))
-        arrays = []
-        for _ in range(3):
-            (n,) = u32(buf, off)
-            off += 4
-            if n:
-                off += -(off - _ORIGIN) % 8
-                if off + 8 * n > len(buf):
-                    raise ValueError(f'JointState: {n} doubles run past the end')
-                arrays.append(reader.double_array(n)(buf, off))
-                off += 8 * n
-                off += -off % 4
-            else:
-                arrays.append(())
+        # A publisher sends the same frame_id, names and field lengths every
+        # time: the bytes from offset 12 up to the first count key the decoded
+        # strings and a Struct for the rest. (Offsets are absolute; 4-alignment
+        # from the CDR origin at 4 is the same as from 0, 8-alignment is not.)
+        # rclpy leaves junk in padding bytes, so its messages may miss; ours
+        # (zero padding) hit.
+        for key, order, frame_id, names, off, counts, tail in _LAYOUTS:
+            if order == reader.order and buf.startswith(key, 12):
+                if len(buf) >= off + tail.size:
+                    v = tail.unpack_from(buf, off)
+                    n1, n2, n3 = counts
+                    if v[0] == n1 and v[1 + n1] == n2 and v[2 + n1 + n2] == n3:
+                        return JointStateData(sec, nanosec, frame_id, names, v[1:1 + n1],
+                                              v[2 + n1:2 + n1 + n2], v[3 + n1 + n2:])
+                return JointStateData(sec, nanosec, frame_id, names,
+                                      *_parse_arrays(buf, off, reader))
+        frame_id, names, off, clean = _parse_names(buf, reader.u32)
+        arrays = _parse_arrays(buf, off, reader)
+        if clean:       # rclpy's junk padding would never match again
+            counts = tuple(len(a) for a in arrays)
+            _remember((buf[12:off], reader.order, frame_id, names, off, counts,
+                       _tail_struct(reader.order, off, counts)))
+        return JointStateData(sec, nanosec, frame_id, names, *arrays)
     except (struct.error, IndexError) as exc:
         raise ValueError(f'JointState: truncated message ({exc})') from None
     except UnicodeDecodeError as exc:
         raise ValueError(f'JointState: a string is not UTF-8 ({exc})') from None
-    return JointStateData(sec, nanosec, frame_id, names, *arrays)
 
 
 class JointStateEncoder:

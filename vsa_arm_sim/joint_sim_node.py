@@ -49,7 +49,8 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from vsa_arm_control.ros_common import clock_ns, declare_model_parameters, descriptor, \
-    float_array, named_values, on_own_parameters, read_joint_state, spin_nodes, stamp_parts
+    float_array, named_values, on_demand_publisher, on_own_parameters, read_joint_state, \
+    spin_nodes, stamp_parts
 from vsa_arm_control.wire import JointStateEncoder
 from .integrator import Simulation
 from .plant import ArmPlant, ContactParams, JOINTS, MOTORS, initial_state
@@ -146,9 +147,10 @@ class JointSimNode(Node):
         self.pub_motors = self.create_publisher(JointState, 'motor_states', 10)
         self._joint_states_out = JointStateEncoder(JOINTS)
         self._motor_states_out = JointStateEncoder(MOTORS)
-        self.pub_stiffness = self.create_publisher(Float64MultiArray, 'joint_stiffness', 10)
-        self.pub_tension = self.create_publisher(Float64MultiArray, 'spring_tension', 10)
-        self.pub_contact = self.create_publisher(Float64MultiArray, 'contact_force', 10)
+        # Diagnostics: published on every step while subscribed, skipped otherwise.
+        self.pub_stiffness = on_demand_publisher(self, Float64MultiArray, 'joint_stiffness')
+        self.pub_tension = on_demand_publisher(self, Float64MultiArray, 'spring_tension')
+        self.pub_contact = on_demand_publisher(self, Float64MultiArray, 'contact_force')
         self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
         self.create_subscription(JointState, 'motor_command', self._on_command, 10, raw=True)
         self.create_subscription(Float64MultiArray, 'external_torque', self._on_external, 10)
@@ -273,11 +275,11 @@ class JointSimNode(Node):
         # The control loop needs only the two states above; the diagnostic
         # outputs cost a message build + serialisation each (~40 us), so they
         # are published on every step while someone listens and skipped otherwise.
-        for pub, values, label, wanted in (
+        for (pub, listeners), values, label, wanted in (
                 (self.pub_stiffness, out.stiffness, 'joints', True),
                 (self.pub_tension, out.tension, 'motors', True),
                 (self.pub_contact, out.contact_force, 'xy', self.sim.plant.contact.enabled)):
-            if wanted and pub.get_subscription_count() > 0:
+            if wanted and listeners.count:
                 pub.publish(float_array(values, label))
 
     def _on_reset(self, request, response):
