@@ -23,15 +23,15 @@ dropped.
 
 Measured (``python benchmarks/run.py``, 10 s each; the decoupler and a bare
 rclpy relay each in its own process on the EventsExecutor, both fed the same
-joint_setpoint stream toggling at ~213 Hz; 2-core machine shared with other
-test runs, load ~2), joint_setpoint -> motor_setpoint [us]:
+joint_setpoint stream toggling at ~213 Hz; 2-core machine),
+joint_setpoint -> motor_setpoint [us]:
 
     design                       decoupler p50/p99   relay p50/p99   ratio p50
-    timer only (500 Hz)            1732 / 2789         518 / 1239      3.35
-    timer + update on setpoint      986 / 1716         503 / 1606      1.96
+    timer only (500 Hz)            1408 / 2428         497 /  950      2.84
+    timer + update on setpoint      668 / 1097         614 / 1043      1.09
 
-The remaining gap to a bare relay is the pure core: Decoupler.update costs
-~230 us per call here (numpy on 2-element arrays; benchmark ``pure_costs``).
+JointStates come in and go out serialized (vsa_arm_control.wire), which
+pays for most of Decoupler.update (~50 us per call, ``pure_costs``).
 """
 
 import math
