@@ -201,8 +201,11 @@ def test_joint_setpoint_moves_the_equilibrium_with_the_slew_limit(ros):
     # theta_d, i.e. eq. 15 differentiated: (RJ/Rs)(1 + G1'(q)/K) q_dot with
     # q_dot = 0.5 rad/s and 0 < G1' < 1.66 N m/rad on this path.
     assert bench.motor[-1].velocity[0] == pytest.approx(0.0, abs=1e-9)
-    moving = [(a, b) for a, b in zip(bench.motor, bench.motor[1:])
-              if 0.9 < b.velocity[0] and a.velocity[0] > 0.9]
+    # Full slew steps only: the first and last steps are partial (a setpoint
+    # lands anywhere within a period, and its update advances by the time
+    # elapsed), so a full step is one between two moving neighbours.
+    moving = [(a, b) for a, b, c in zip(bench.motor, bench.motor[1:], bench.motor[2:])
+              if a.velocity[0] > 0.9 and b.velocity[0] > 0.9 and c.velocity[0] > 0.9]
     assert len(moving) > 100
     for a, b in moving:
         assert b.velocity[0] == pytest.approx((b.position[0] - a.position[0]) * 500.0, rel=1e-9)
