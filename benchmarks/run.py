@@ -487,7 +487,7 @@ register('sim_node_1000hz_python', sim_node, jit='off')
 
 @benchmark('pure_costs')
 def pure_costs(ctx):
-    """Cost per call of the pure Decoupler.update and Pid.update (no ROS)."""
+    """Cost per call of Decoupler.update, Pid.update and the JointState wire codec."""
     from vsa_arm_control.decoupler import Decoupler
     from vsa_arm_control.model import ArmParams
     from vsa_arm_control.pid import Gains, Pid
@@ -501,9 +501,27 @@ def pure_costs(ctx):
     dec = best(lambda: core.update(0.002, [0.35, -0.2], [5.0, 5.0], [0.3, -0.2], [0.01, 0.0]),
                n_dec)
     p = best(lambda: pid.update(0.5, 0.49, 0.001, 0.1, 0.05), n_pid)
-    return {'decoupler_update_us': dec, 'pid_update_us': p,
+    # A motor_states message both ways: vsa_arm_control.wire vs rclpy's objects.
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from vsa_arm_control.model import MOTORS
+    from vsa_arm_control.ros_common import joint_state
+    from vsa_arm_control.wire import JointStateEncoder, decode_joint_state
+    encoder = JointStateEncoder(MOTORS)
+    values = ([0.1, 0.2, 0.3, 0.4], [0.0] * 4, [0.5] * 4)
+    raw = encoder.encode(1, 2, *values)
+    wire = {'wire_decode_us': best(lambda: decode_joint_state(raw), n_pid),
+            'wire_encode_us': best(lambda: encoder.encode(1, 2, *values), n_pid),
+            'rclpy_deserialize_us': best(lambda: deserialize_message(raw, JointState), n_dec),
+            'rclpy_build_serialize_us': best(
+                lambda: serialize_message(joint_state(MOTORS, *values)), n_dec)}
+    return {'decoupler_update_us': dec, 'pid_update_us': p, **wire,
             'table': [('Decoupler.update (2 joints)', f'{fmt(dec, 1)} us/call'),
-                      ('Pid.update', f'{fmt(p, 1)} us/call')]}
+                      ('Pid.update', f'{fmt(p, 1)} us/call'),
+                      ('motor_states in: wire / rclpy', f'{fmt(wire["wire_decode_us"], 1)} / '
+                       f'{fmt(wire["rclpy_deserialize_us"], 1)} us'),
+                      ('motor_states out: wire / rclpy', f'{fmt(wire["wire_encode_us"], 1)} / '
+                       f'{fmt(wire["rclpy_build_serialize_us"], 1)} us')]}
 
 
 # --- targets (issue 6) --------------------------------------------------------------------

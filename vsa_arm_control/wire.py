@@ -8,7 +8,7 @@ bytes: ``decode_joint_state`` reads the serialized message in ~3 us and a
 ``JointStateEncoder`` for a fixed name list writes one in ~2 us. The bytes
 are the standard serialization of the standard type, so ``ros2 topic
 echo`` and any other subscriber see ordinary JointState messages.
-``benchmarks/run.py`` measures both paths (``wire_costs``); rosbags'
+``benchmarks/run.py`` (``pure_costs``) measures both ways; rosbags'
 generic CDR codec took 21 us (decode) and 15 us (encode) here.
 
 Format: plain CDR (XCDR1), as rmw_fastrtps writes it: a 4-byte encapsulation
@@ -66,8 +66,9 @@ class _Reader:
 
 _READERS = {key: _Reader(order) for key, order in _BYTE_ORDER.items()}
 # (bytes from the frame_id up to the first count, byte order, frame_id, names,
-# offset after them, field lengths, Struct of the rest) of recent messages. Replaced, never changed in place, so a reader in
-# another thread never sees it change under it.
+# offset after them, field lengths, Struct of the rest) of recent messages.
+# Replaced, never changed in place, so a reader in another thread never sees it
+# change under it.
 _LAYOUTS = ()
 _MAX_LAYOUTS = 16
 
