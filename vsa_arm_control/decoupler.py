@@ -107,10 +107,14 @@ def stiffness_rejection(params: ArmParams, stiffness, load_torque=None):
     return None
 
 
+def _slew_scalar(current, target, step):
+    return current + min(max(target - current, -step), step)
+
+
 def slew(current, target, max_rate, dt):
     """Move ``current`` toward ``target`` by at most max_rate * dt (elementwise)."""
     step = max_rate * dt
-    return np.array([c + min(max(t - c, -step), step)
+    return np.array([_slew_scalar(c, t, step)
                      for c, t in zip(np.atleast_1d(current), np.atleast_1d(target))])
 
 
@@ -159,10 +163,6 @@ class DecouplerOutput:
     stiffness_effective: tuple   # N m/rad per joint
     stiffness_interval: tuple    # ((K_min, K_max), (K_min, K_max)) per joint
     flags: tuple = (0, 0)        # FLAG_* bits per joint
-
-
-def _slew_scalar(current, target, step):
-    return current + min(max(target - current, -step), step)
 
 
 class Decoupler:
