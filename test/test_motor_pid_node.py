@@ -7,7 +7,8 @@ parameter service take effect mid-run; a bad gain set is rejected with a
 reason and nothing changes (also atomically, as a whole); zero torque before
 the first setpoint; stale motor state -> zero torque and integrator reset;
 stale setpoint -> hold the last setpoint without velocity feed-forward; bad
-input is rejected and the last good input stays; the timer trigger.
+input is rejected and the last good input stays; the timer trigger; the
+setpoint is polled: the state that follows a new setpoint takes it.
 
 Lockstep, no timing assertions: each state carries a unique stamp and the
 test waits for the command stamped with it.
@@ -23,6 +24,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from vsa_arm_control import motor_pid_node
 from vsa_arm_control.motor_pid_node import PID_STATE_FIELDS, MotorPidNode
 from vsa_arm_control.pid import Gains, Pid, gains_with
 from vsa_arm_control.ros_common import joint_state
@@ -92,9 +94,17 @@ class Rig:
         assert len(msg.effort) == 1
         return msg.effort[0]
 
-    def latest_pid_state(self):
-        """~/pid_state of the last command (one is published with each command)."""
-        assert self.ros.spin_until(lambda: len(self.pid_states) >= len(self.commands))
+    def wait_pid_state(self, terms):
+        """Wait until the newest ~/pid_state carries ``terms`` (PID_STATE_FIELDS order);
+        return it. One is published with each command once the node knows of our
+        subscription; the watchdog's zero-torque commands from before that have none,
+        so the two streams are not paired by count."""
+        def matches():
+            return self.pid_states and \
+                all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-12)
+                    for a, b in zip(self.pid_states[-1].data, terms))
+        assert self.ros.spin_until(matches), \
+            f'last pid_state {self.pid_states[-1].data if self.pid_states else None} != {terms}'
         return list(self.pid_states[-1].data)
 
 
@@ -111,8 +121,7 @@ def test_commands_match_the_pure_pid_and_gains_change_mid_run(ros):
     for n, (theta, theta_dot) in enumerate(TRAJECTORY):
         expected = mirror.update(0.2, theta, dt, 0.4, theta_dot)
         assert_allclose(rig.send_state(theta, theta_dot), expected, rtol=1e-12, atol=1e-12)
-    state = rig.latest_pid_state()
-    assert_allclose(state, list(mirror.terms), rtol=1e-12, atol=1e-12)
+    state = rig.wait_pid_state(list(mirror.terms))
     assert len(state) == len(PID_STATE_FIELDS)
 
     results = ros.set_parameters(NODE, {'gains.p': 80.0, 'gains.d': 3.0,
@@ -190,7 +199,7 @@ def test_stale_state_gives_zero_torque_and_resets_the_integrator(ros):
     assert ros.set_parameters(NODE, {'state_timeout': 0.05})[0].successful
     assert ros.spin_until(lambda: any(m.effort[0] == 0.0 for m in rig.commands[count:]))
     assert rig.node.pid.i_term == 0.0
-    assert rig.latest_pid_state() == [0.0] * len(PID_STATE_FIELDS)
+    rig.wait_pid_state([0.0] * len(PID_STATE_FIELDS))
     # fresh state again: a fresh PID (integrator empty, nominal first dt)
     expected = Pid(Gains()).update(0.01, 0.0, 1e-3, 0.0, 0.0)
     assert_allclose(rig.send_state(0.0, 0.0), expected, rtol=1e-12)
@@ -206,6 +215,23 @@ def test_stale_setpoint_holds_the_last_setpoint_without_feedforward(ros):
     expected = Pid(Gains()).update(0.3, 0.1, 1e-3, 0.0, 0.0)     # theta_dot_d dropped
     assert_allclose(rig.send_state(0.1, 0.0), expected, rtol=1e-12)
     assert expected != 0.0
+
+
+def test_a_new_setpoint_is_taken_by_the_next_state_not_only_by_the_watchdog(ros, monkeypatch):
+    # motor_setpoint is polled: the watchdog (here every 7.5 s) does not take it in
+    # time, so the command answering the state shows the state callback took it.
+    monkeypatch.setattr(motor_pid_node, 'WATCHDOG_MAX_PERIOD_S', 30.0)
+    rig = Rig(ros)
+    seen = rig.probe.listen('motor_setpoint', JointState)
+    ros.wait_for_subscribers(rig.setpoint_pub, count=2)     # the node and the probe
+    values = [0.3 if m == MOTOR else 0.0 for m in MOTORS]
+    rig.setpoint_pub.publish(joint_state(MOTORS, values))
+    # delivered to the probe: the same writer has delivered it to the node's reader
+    assert ros.spin_until(lambda: len(seen) == 1)
+    assert rig.node.setpoint is None          # waiting in the reader, not taken yet
+    expected = Pid(Gains()).update(0.3, 0.0, 1e-3, 0.0, 0.0)
+    assert_allclose(rig.send_state(0.0, 0.0), expected, rtol=1e-12)
+    assert rig.node.setpoint == (0.3, 0.0)
 
 
 @pytest.mark.parametrize('topic, bad', [

@@ -15,11 +15,12 @@ the update rate stays about ``rate``). An update on a setpoint advances the
 slew limits by the time since the last update (<= one period) and restarts
 the timer, so the next tick comes one full period later with dt = 1/rate:
 both triggers move q_d and K_d at the same rate in wall time. The other
-callbacks only store their message; the measured states are parsed (and
-rejected if bad) in the update, so a joint_states stream faster than the
-decoupler costs little. ``motor_states`` is only read until the first update
-(the measured stiffness the decoupler starts from); then that subscription is
-dropped.
+inputs only store their message. The measured states are polled: the update
+takes the newest one (best effort, depth 1; no executor event per message,
+ros_common.PolledInputs) and parses it (or rejects it if bad), so a
+joint_states stream faster than the decoupler costs little. ``motor_states``
+is only read until the first update (the measured stiffness the decoupler
+starts from); then that subscription is dropped.
 
 Measured (``python benchmarks/run.py``, 10 s each; the decoupler and a bare
 rclpy relay each in its own process on the EventsExecutor, both fed the same
@@ -44,9 +45,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .decoupler import Decoupler, DecouplerConfig, FLAG_HOLDING, POLICIES, \
     stiffness_of_motors, stiffness_rejection
-from .ros_common import clock_ns, declare_model_parameters, descriptor, float_array, \
-    named_values, on_demand_publisher, on_own_parameters, read_joint_state, spin_nodes, \
-    stamp_parts
+from .ros_common import PolledInputs, clock_ns, declare_model_parameters, descriptor, \
+    float_array, latest_value_qos, named_values, on_demand_publisher, on_own_parameters, \
+    read_joint_state, spin_nodes, stamp_parts
 from .wire import JointStateEncoder
 
 STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
@@ -57,7 +58,7 @@ CONFIG_PARAMETERS = ('gravity_compensation', 'stiffness_policy', 'max_position_r
 THROTTLE_S = 1.0
 
 
-class DecouplerNode(Node):
+class DecouplerNode(PolledInputs, Node):
     """Joint position + stiffness setpoints in, four motor angle setpoints out."""
 
     def __init__(self, node_name='decoupler', *, context=None, **kwargs):
@@ -126,12 +127,13 @@ class DecouplerNode(Node):
                                  raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
                                  self._on_stiffness_setpoint, 10)
-        # Latest-value inputs: depth 1, so a busy executor never works through a backlog
-        # of old states (a stale joint velocity destabilises the damping injection).
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 1,
-                                 raw=True)
-        self._motor_states_sub = self.create_subscription(
-            JointState, 'motor_states', self._on_motor_states, 1, raw=True)
+        # Latest-value inputs, polled: the update takes the newest state (depth 1,
+        # never a backlog: a stale joint velocity destabilises the damping
+        # injection), with no executor event per message (ros_common.PolledInputs).
+        self._joint_states_sub = self.create_polled_subscription(
+            JointState, 'joint_states', self._on_joint_states, latest_value_qos(), raw=True)
+        self._motor_states_sub = self.create_polled_subscription(
+            JointState, 'motor_states', self._on_motor_states, latest_value_qos(), raw=True)
         self.motor_pub = self.create_publisher(JointState, 'motor_setpoint', 10)
         self._motor_setpoint = JointStateEncoder(self.motors)
         self.status_pub, self._status_listeners = on_demand_publisher(
@@ -254,10 +256,12 @@ class DecouplerNode(Node):
 
     def _update(self, dt=None):
         """One update: slew by dt [s] (default 1/rate), decouple, publish."""
+        self.take_polled(self._joint_states_sub)
         if self._joint_states_raw is not None:
             self._parse_joint_states(self._joint_states_raw)
             self._joint_states_raw = None
         if not self.core.ready:
+            self.take_polled(self._motor_states_sub)
             if self._motor_states_raw is not None:
                 self._parse_motor_states(self._motor_states_raw)
                 self._motor_states_raw = None

@@ -4,9 +4,12 @@ Run one per motor, e.g. as ``/vsa_arm/shoulder_m1_pid``:
 
     motor_pid --ros-args -r __ns:=/vsa_arm -r __node:=shoulder_m1_pid -p motor:=shoulder_m1
 
-Topics (relative to the namespace):
+Topics (relative to the namespace; the two inputs subscribe best effort, so
+they match reliable and best-effort publishers):
   sub  motor_setpoint  sensor_msgs/JointState  name = motors, position theta_d [rad],
-                                               velocity theta_dot_d [rad/s] (optional)
+                                               velocity theta_dot_d [rad/s] (optional);
+                                               polled: the latest is taken when a
+                                               motor state arrives (or the watchdog runs)
   sub  motor_states    sensor_msgs/JointState  position theta [rad], velocity [rad/s]
                                                (optional: else filtered difference)
   pub  motor_command   sensor_msgs/JointState  name [motor], effort [tau_M, N m];
@@ -35,7 +38,7 @@ states), and it fell to ~840 Hz under load. On each state, dt is the
 difference of the motor_states stamps, so the PID integrates in the plant's
 time even when delivery jitters; the subscription keeps depth 1 so a late
 node answers the newest state, not a backlog. A watchdog timer (every
-state_timeout / 4) covers the case of no state at all. ``trigger: timer``
+state_timeout / 4, at most 50 ms) covers the case of no state at all. ``trigger: timer``
 remains for state sources without usable stamps.
 
 Safe behaviour (DESIGN.md sec. 5):
@@ -55,18 +58,18 @@ import time
 
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .pid import ANTIWINDUP_STRATEGIES, Gains, Pid, gains_errors, gains_with
-from .ros_common import clock_ns, descriptor, float_array, on_demand_publisher, \
-    on_own_parameters, read_joint_state, spin_nodes, stamp_parts
+from .ros_common import PolledInputs, clock_ns, descriptor, float_array, latest_value_qos, \
+    on_demand_publisher, on_own_parameters, read_joint_state, spin_nodes, stamp_parts
 from .wire import JointStateEncoder
 
 PID_STATE_FIELDS = ('error', 'p', 'i', 'd', 'output', 'feedforward', 'unsaturated')
 TRIGGERS = ('motor_state', 'timer')
 WARN_PERIOD_S = 2.0
+WATCHDOG_MAX_PERIOD_S = 0.05
 
 GAIN_DOCS = {
     'p': ('proportional gain [N m/rad]', 0.0, 1.0e4),
@@ -86,7 +89,7 @@ GAIN_DOCS = {
 }
 
 
-class MotorPidNode(Node):
+class MotorPidNode(PolledInputs, Node):
     """PID from (motor_setpoint, motor_states) to motor_command for one motor."""
 
     def __init__(self, context=None, **kwargs):
@@ -149,11 +152,13 @@ class MotorPidNode(Node):
             self, Float64MultiArray, '~/pid_state')
         # Depth 1: a late controller wants the newest sample, not a backlog.
         # raw=True: serialized JointStates, read by vsa_arm_control.wire (cheaper
-        # than rclpy's message objects at 1 kHz).
-        self.create_subscription(JointState, 'motor_setpoint', self._on_setpoint,
-                                 QoSProfile(depth=1), raw=True)
+        # than rclpy's message objects at 1 kHz). The setpoint is polled: taken
+        # when a motor state (or the watchdog) needs it, with no executor event
+        # per setpoint (ros_common.PolledInputs).
+        self._setpoint_sub = self.create_polled_subscription(
+            JointState, 'motor_setpoint', self._on_setpoint, latest_value_qos(), raw=True)
         self.create_subscription(JointState, 'motor_states', self._on_state,
-                                 QoSProfile(depth=1), raw=True)
+                                 latest_value_qos(), raw=True)
         self._timer = None
         self._make_timer()
         on_own_parameters(self, self._owns, self._validate, self._apply)
@@ -201,13 +206,14 @@ class MotorPidNode(Node):
         self.get_logger().info(f'{self.motor}: parameters set: {changes}')
 
     def _make_timer(self):
-        """Control timer (trigger=timer) or stale-input watchdog (state_timeout / 4)."""
+        """Control timer (trigger=timer) or stale-input watchdog (every state_timeout / 4,
+        at most WATCHDOG_MAX_PERIOD_S: it also takes a setpoint sent while no state flows)."""
         if self._timer is not None:
             self.destroy_timer(self._timer)
         if self.trigger == 'timer':
             period = 1.0 / self._rate
         else:
-            period = self._state_timeout_ns * 1e-9 / 4.0
+            period = min(self._state_timeout_ns * 1e-9 / 4.0, WATCHDOG_MAX_PERIOD_S)
         self._timer = self.create_timer(period, self._on_timer)
 
     # --- input ----------------------------------------------------------------
@@ -267,6 +273,7 @@ class MotorPidNode(Node):
         self._setpoint_rx_ns = clock_ns(self.get_clock())
 
     def _on_state(self, raw):
+        self.take_polled(self._setpoint_sub)
         sample = self._own_sample(raw, 'motor_states', 'state', 'state')
         if sample is None:
             return
@@ -279,6 +286,7 @@ class MotorPidNode(Node):
             self._control(self._state_sample_ns, rx_ns)
 
     def _on_timer(self):
+        self.take_polled(self._setpoint_sub)
         now_ns = clock_ns(self.get_clock())
         if self.trigger == 'timer':
             self._control(now_ns, now_ns)          # dt = tick interval, newest state

@@ -11,6 +11,7 @@ import signal
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, \
@@ -171,6 +172,69 @@ def on_own_parameters(node, owns, validate, apply):
 
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(post_set)
+
+
+# --- subscriptions -------------------------------------------------------------
+
+def latest_value_qos(depth=1) -> QoSProfile:
+    """QoS of the loop's own high-rate inputs (states, setpoints, commands): best
+    effort, keep last ``depth``.
+
+    A best-effort reader matches reliable and best-effort writers alike, so every
+    publisher stays RELIABLE (default-QoS subscribers, tests and ``ros2 topic
+    echo`` match it). A reliable reader would answer each sample with an
+    ACKNACK: Fast DDS piggybacks a HEARTBEAT on every sample once the writer's
+    history is full, which it always is at steady state. That is a second
+    message per sample and reader, to protect a sample that is stale before a
+    resend could arrive. Measured on the 6-process loop at 500 Hz: -0.06 core.
+    """
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+class PolledInputs:
+    """Node mixin (``class MyNode(PolledInputs, Node)``): subscriptions whose
+    callback the node runs itself when it needs the input, not the executor
+    on each message.
+
+    For latest-value inputs that a timer or another callback consumes: the
+    executor's dispatch of one message costs ~45 us of CPU (rclpy's
+    EventsExecutor looks up eight attributes, takes, calls; the thread wakes
+    for it), while ``take_polled`` takes what is waiting at the moment of use.
+    The subscription stays on the node (the graph and ``destroy_node`` see it);
+    only ``Node.subscriptions``, which every rclpy executor reads, leaves it out.
+    Measured on the 6-process loop at 500 Hz (PIDs polling motor_setpoint,
+    joint_sim motor_command): -0.13 core.
+    """
+
+    def __init__(self, *args, **kwargs):
+        self._polled = set()
+        super().__init__(*args, **kwargs)
+
+    @property
+    def subscriptions(self):
+        return (s for s in super().subscriptions if s not in self._polled)
+
+    def create_polled_subscription(self, msg_type, topic, callback, qos, *, raw=False):
+        """A subscription whose ``callback`` runs only in ``take_polled``."""
+        subscription = self.create_subscription(msg_type, topic, callback, qos, raw=raw)
+        self._polled.add(subscription)
+        return subscription
+
+    def destroy_subscription(self, subscription):
+        self._polled.discard(subscription)
+        return super().destroy_subscription(subscription)
+
+    def take_polled(self, subscription) -> int:
+        """Run the callback on each message waiting, oldest first; return how many."""
+        handle = subscription.handle
+        count = 0
+        while True:
+            with handle:
+                taken = handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is None:
+                return count
+            subscription.callback(taken[0])
+            count += 1
 
 
 # --- publishers ----------------------------------------------------------------

@@ -6,7 +6,10 @@ Subscribes (relative to the namespace, /vsa_arm in the suite):
   motor_command   sensor_msgs/JointState, name ⊆ motors, effort = tau_M [N m];
                   commands from several messages merge by name. A motor whose
                   last command is older than ``command_timeout`` [s] gets zero
-                  torque, as a disabled drive would.
+                  torque, as a disabled drive would. Free-running, the commands
+                  are polled: taken at each step, with no executor event per
+                  message, best effort (matches any publisher); lockstep,
+                  reliable, each one handled on arrival.
   external_torque std_msgs/Float64MultiArray, disturbance torque per joint
                   [N m]; stays in force until the next message.
 Publishes, once per simulation step:
@@ -48,9 +51,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from vsa_arm_control.ros_common import clock_ns, declare_model_parameters, descriptor, \
-    float_array, named_values, on_demand_publisher, on_own_parameters, read_joint_state, \
-    spin_nodes, stamp_parts
+from vsa_arm_control.ros_common import PolledInputs, clock_ns, declare_model_parameters, \
+    descriptor, float_array, latest_value_qos, named_values, on_demand_publisher, \
+    on_own_parameters, read_joint_state, spin_nodes, stamp_parts
 from vsa_arm_control.wire import JointStateEncoder
 from .integrator import Simulation
 from .plant import ArmPlant, ContactParams, JOINTS, MOTORS, initial_state
@@ -87,7 +90,7 @@ def validate(values: dict):
     return None
 
 
-class JointSimNode(Node):
+class JointSimNode(PolledInputs, Node):
     """The simulated arm: motor torques in, joint and motor states out."""
 
     def __init__(self, node_name='joint_sim', *, context=None, **kwargs):
@@ -152,7 +155,13 @@ class JointSimNode(Node):
         self.pub_tension = on_demand_publisher(self, Float64MultiArray, 'spring_tension')
         self.pub_contact = on_demand_publisher(self, Float64MultiArray, 'contact_force')
         self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
-        self.create_subscription(JointState, 'motor_command', self._on_command, 10, raw=True)
+        if self.lockstep:    # a full set of commands triggers the step: none may be lost
+            self.create_subscription(JointState, 'motor_command', self._on_command, 10,
+                                     raw=True)
+            self._command_sub = None
+        else:                # the timer's step takes what has arrived (4 motors)
+            self._command_sub = self.create_polled_subscription(
+                JointState, 'motor_command', self._on_command, latest_value_qos(10), raw=True)
         self.create_subscription(Float64MultiArray, 'external_torque', self._on_external, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         if self.lockstep:
@@ -246,6 +255,8 @@ class JointSimNode(Node):
             self._publish()
 
     def _step(self):
+        if self._command_sub is not None:
+            self.take_polled(self._command_sub)
         torques = self._motor_torques()
         x = self.sim.step(torques + self._external)
         self._fresh.clear()
