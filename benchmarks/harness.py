@@ -182,6 +182,21 @@ class Ros:
             self.executor.spin_once(timeout_sec=0.01)
         return True
 
+    def measure(self, procs, duration, clear=(), warm_up=1.0, every=None, extra_pids=None):
+        """The measurement every ROS benchmark makes once its processes answer: spin
+        ``warm_up`` s, empty the ``clear`` lists (recorders, send logs), spin
+        ``duration`` s inside a CpuWindow over the children (and ``extra_pids``
+        {label: pid}); return its usage. ``every`` runs between callbacks."""
+        procs.check_alive()
+        self.spin_for(warm_up, every)
+        for recorded in clear:
+            recorded.clear()
+        window = CpuWindow({**procs.pids(), **(extra_pids or {})})
+        self.spin_for(duration, every)
+        usage = window.finish()
+        procs.check_alive()
+        return usage
+
     def close(self):
         self.executor.shutdown()
         for node in self.nodes:

@@ -5,7 +5,8 @@
     node_proc.py pid MOTOR [--ros-args ...]         # one motor_pid
     node_proc.py decoupler [--ros-args ...]
     node_proc.py joint_sim --timing FILE [--ros-args ...]   # + time spent stepping
-    node_proc.py relay IN OUT SUB_DEPTH PUB_DEPTH [raw] [--ros-args ...]  # bare rclpy relay
+    node_proc.py relay IN OUT SUB_DEPTH PUB_DEPTH [raw] [best_effort] [--ros-args ...]
+                                                    # bare rclpy relay
     node_proc.py chain N     # N relays in one process: chain/in -> chain/hop1 ... -> chain/out
 
 Every mode spins through vsa_arm_control.ros_common.spin_nodes (the executor
@@ -13,7 +14,9 @@ of VSA_ARM_EXECUTOR, the bounded spin_once loop, SIGINT/SIGTERM handling), so
 a node here runs exactly as its console script would. The relay is the
 baseline of the latency benchmarks: a minimal Node that republishes each
 JointState it receives, nothing else; with ``raw`` it takes and republishes
-the serialized bytes (no message objects: the floor of rclpy itself).
+the serialized bytes (no message objects: the floor of rclpy itself); with
+``best_effort`` it subscribes as the suite's loop inputs do
+(ros_common.latest_value_qos).
 """
 
 import json
@@ -26,18 +29,18 @@ from sensor_msgs.msg import JointState
 
 from vsa_arm_control.config import NAMESPACE
 from vsa_arm_control.launch import NodeSpec, suite
-from vsa_arm_control.ros_common import spin_nodes
+from vsa_arm_control.ros_common import latest_value_qos, spin_nodes
 
 
 class Relay(Node):
     """Bare rclpy relay: JointState in, the same message out (raw: the same bytes)."""
 
     def __init__(self, topic_in, topic_out, sub_depth, pub_depth, *, context=None,
-                 name='relay', raw=False):
+                 name='relay', raw=False, best_effort=False):
         super().__init__(name, namespace=NAMESPACE, context=context)
         self.pub = self.create_publisher(JointState, topic_out, QoSProfile(depth=pub_depth))
-        self.create_subscription(JointState, topic_in, self.pub.publish,
-                                 QoSProfile(depth=sub_depth), raw=raw)
+        sub_qos = latest_value_qos(sub_depth) if best_effort else QoSProfile(depth=sub_depth)
+        self.create_subscription(JointState, topic_in, self.pub.publish, sub_qos, raw=raw)
 
 
 def spec_factory(spec):
@@ -86,10 +89,11 @@ def main(argv):
         factories = [make_sim]
     elif mode == 'relay':
         topic_in, topic_out, sub_depth, pub_depth = rest[0], rest[1], int(rest[2]), int(rest[3])
-        raw = rest[4:5] == ['raw']
+        flags = rest[4:]
+        raw, best_effort = 'raw' in flags, 'best_effort' in flags
         factories = [lambda context: Relay(topic_in, topic_out, sub_depth, pub_depth,
                                            context=context, name='relay_raw' if raw else 'relay',
-                                           raw=raw)]
+                                           raw=raw, best_effort=best_effort)]
     elif mode == 'chain':
         n = int(rest[0])
         topics = ['chain/in'] + [f'chain/hop{i}' for i in range(1, n)] + ['chain/out']

@@ -90,7 +90,7 @@ def fmt(v, digits=0):
 
 def loop(ctx, layout, rate, executor=None):
     """decoupler -> 4 PIDs -> joint_sim -> back, free-running at ``rate``."""
-    from harness import CpuWindow, params_args, params_files, node_proc_argv, period_stats, recorder
+    from harness import params_args, params_files, node_proc_argv, period_stats, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.config import NAMESPACE
     from vsa_arm_control.launch import suite
@@ -134,12 +134,8 @@ def loop(ctx, layout, rate, executor=None):
         # motor_command (4 kHz) only proves the loop closed: stop recording it, so
         # the probe's own load on the machine stays at one 1 kHz subscription.
         probe.destroy_subscription(commands.subscription)
-        ros.spin_for(1.0, move)                       # warm-up
-        states.clear()
-        window = CpuWindow({**procs.pids(), 'probe (run.py)': os.getpid()})
-        ros.spin_for(ctx.duration, move)
-        usage = window.finish()
-        procs.check_alive()
+        usage = ros.measure(procs, ctx.duration, clear=[states], every=move,
+                            extra_pids={'probe (run.py)': os.getpid()})
     finally:
         for f in files[1:]:
             os.unlink(f)
@@ -182,7 +178,7 @@ def latency_pid(ctx, executor=None):
     """motor_states -> motor_command of one motor_pid vs a bare relay, both fed the
     same 1 kHz motor_states messages, each in its own process. A third process,
     a relay of the serialized bytes (raw=True), shows rclpy's own floor."""
-    from harness import CpuWindow, node_proc_argv, params_args, params_files, recorder
+    from harness import node_proc_argv, params_args, params_files, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.model import MOTORS
     from vsa_arm_control.ros_common import joint_state
@@ -194,11 +190,11 @@ def latency_pid(ctx, executor=None):
     procs = ctx.children()
     try:
         procs.start('motor_pid', node_proc_argv('pid', 'shoulder_m1', *ros_args), env)
-        # The PID's QoS: motor_states depth 1 in, motor_command depth 10 out.
+        # The PID's QoS: motor_states depth 1 best effort in, motor_command depth 10 out.
         procs.start('relay', node_proc_argv('relay', 'motor_states', 'relay/motor_states',
-                                            '1', '10', *ros_args), env)
+                                            '1', '10', 'best_effort', *ros_args), env)
         procs.start('raw relay', node_proc_argv('relay', 'motor_states', 'relay_raw/motor_states',
-                                                '1', '10', 'raw', *ros_args), env)
+                                                '1', '10', 'raw', 'best_effort', *ros_args), env)
         ros = ctx.ros()
         probe = ros.node('bench_probe')
         node_out = recorder(probe, JointState, 'motor_command')
@@ -207,12 +203,15 @@ def latency_pid(ctx, executor=None):
         state_pub = probe.create_publisher(JointState, 'motor_states', 10)
         setpoint_pub = probe.create_publisher(JointState, 'motor_setpoint', 10)
         n = [0]
+        sent = []       # send times [ns], for the count
 
         def publish_state():
             n[0] += 1
             th = 0.5 + 0.01 * math.sin(n[0] * 1e-3)
+            stamp = probe.get_clock().now()
             state_pub.publish(joint_state(MOTORS, [th] * 4, [0.0] * 4, [0.0] * 4,
-                                          stamp=probe.get_clock().now().to_msg()))
+                                          stamp=stamp.to_msg()))
+            sent.append(stamp.nanoseconds)
             if n[0] % 100 == 1:
                 setpoint_pub.publish(joint_state(MOTORS, [0.5] * 4, [0.0] * 4))
         probe.create_timer(1e-3, publish_state)
@@ -221,25 +220,17 @@ def latency_pid(ctx, executor=None):
         procs.check_alive()
         if not ok:
             raise RuntimeError('no answer from the PID or the relay within 60 s')
-        ros.spin_for(1.0)
-        sent0 = n[0]
-        node_out.clear()
-        relay_out.clear()
-        raw_out.clear()
-        window = CpuWindow(procs.pids())
-        ros.spin_for(ctx.duration)
-        usage = window.finish()
-        sent = n[0] - sent0
+        usage = ros.measure(procs, ctx.duration, clear=[node_out, relay_out, raw_out, sent])
     finally:
         for f in files[1:]:
             os.unlink(f)
     out = latency_figures('motor_states -> motor_command (motor_pid)', node_out, relay_out,
-                          sent, executor, usage=usage)
+                          len(sent), executor, usage=usage)
     from harness import summary_us
     out['raw_relay'] = raw = summary_us([r[0] - r[1] for r in raw_out])
     out['table'].insert(3, ('raw relay p50/p90/p99 (floor)',
                             f'{fmt(raw["p50_us"])} / {fmt(raw["p90_us"])} / '
-                            f'{fmt(raw["p99_us"])} us ({raw["n"]} of {sent})'))
+                            f'{fmt(raw["p99_us"])} us ({raw["n"]} of {len(sent)})'))
     return out
 
 
@@ -277,7 +268,7 @@ def latency_decoupler(ctx, executor=None, update_on_setpoint=True):
     answer is the first motor_setpoint whose angles change after the send
     (the measured state is static, so nothing else changes them).
     """
-    from harness import CpuWindow, node_proc_argv, params_args, params_files, recorder
+    from harness import node_proc_argv, params_args, params_files, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.model import JOINTS, MOTORS
     from vsa_arm_control.ros_common import joint_state
@@ -320,13 +311,7 @@ def latency_decoupler(ctx, executor=None, update_on_setpoint=True):
         procs.check_alive()
         if not ok:
             raise RuntimeError('no answer from the decoupler or the relay within 60 s')
-        ros.spin_for(1.0)
-        sends.clear()
-        node_out.clear()
-        relay_out.clear()
-        window = CpuWindow(procs.pids())
-        ros.spin_for(ctx.duration)
-        usage = window.finish()
+        usage = ros.measure(procs, ctx.duration, clear=[sends, node_out, relay_out])
         ros.spin_for(0.1)       # the answers to the last sends
     finally:
         for f in files[1:]:
@@ -354,7 +339,7 @@ def latency_decoupler(ctx, executor=None, update_on_setpoint=True):
 
 def bare_chain(ctx, rate=1000, relays=4, executor=None):
     """The issue's yardstick: four bare rclpy relays chained in one process at 1 kHz."""
-    from harness import CpuWindow, node_proc_argv, recorder, summary_us
+    from harness import node_proc_argv, recorder, summary_us
     from sensor_msgs.msg import JointState
     from vsa_arm_control.model import MOTORS
     from vsa_arm_control.ros_common import joint_state
@@ -365,31 +350,25 @@ def bare_chain(ctx, rate=1000, relays=4, executor=None):
     probe = ros.node('bench_probe')
     out = recorder(probe, JointState, 'chain/out')
     pub = probe.create_publisher(JointState, 'chain/in', 10)
-    n = [0]
+    sent = []       # send times [ns], for the count
 
     def send():
-        n[0] += 1
-        pub.publish(joint_state(MOTORS, [0.5] * 4, [0.0] * 4, [0.0] * 4,
-                                stamp=probe.get_clock().now().to_msg()))
+        stamp = probe.get_clock().now()
+        pub.publish(joint_state(MOTORS, [0.5] * 4, [0.0] * 4, [0.0] * 4, stamp=stamp.to_msg()))
+        sent.append(stamp.nanoseconds)
     probe.create_timer(1.0 / rate, send)
     if not ros.spin_until(lambda: len(out) > 10, 60.0):
         raise RuntimeError('nothing came out of the relay chain within 60 s')
-    procs.check_alive()
-    ros.spin_for(1.0)
-    out.clear()
-    sent0 = n[0]
-    window = CpuWindow(procs.pids())
-    ros.spin_for(ctx.duration)
-    usage = window.finish()['chain']
+    usage = ros.measure(procs, ctx.duration, clear=[out, sent])['chain']
     lat = summary_us([r[0] - r[1] for r in out])
     legs = relays + 1      # probe -> relay0 -> ... -> relay3 -> probe
-    return {'relays': relays, 'rate_hz': rate, 'executor': executor, 'sent': n[0] - sent0,
+    return {'relays': relays, 'rate_hz': rate, 'executor': executor, 'sent': len(sent),
             'end_to_end': lat, 'hop_p50_us': lat['p50_us'] / legs,
             'hop_p99_us': lat['p99_us'] / legs,
             'cpu_core': usage['cpu_core'], 'rss_mb': usage['rss_mb'],
             'table': [('executor', executor),
                       ('end to end p50/p99', f'{fmt(lat["p50_us"])} / {fmt(lat["p99_us"])} us '
-                                             f'({lat["n"]} of {n[0] - sent0})'),
+                                             f'({lat["n"]} of {len(sent)})'),
                       (f'per leg ({legs}) p50/p99', f'{fmt(lat["p50_us"] / legs)} / '
                                                     f'{fmt(lat["p99_us"] / legs)} us'),
                       ('process CPU', f'{fmt(usage["cpu_core"], 3)} core, '
@@ -440,7 +419,7 @@ def sim_headless(ctx):
 
 def sim_node(ctx, jit):
     """joint_sim alone at 1 kHz in its own process: CPU, and the share spent stepping."""
-    from harness import CpuWindow, node_proc_argv, params_files
+    from harness import node_proc_argv, params_files
     files = params_files({})
     timing_path = os.path.join(ctx.log_dir, f'sim_timing_{jit}.json')
     procs = ctx.children()
@@ -455,11 +434,7 @@ def sim_node(ctx, jit):
         states = recorder(probe, JointState, 'motor_states')
         if not ros.spin_until(lambda: len(states) > 100, 60.0):
             raise RuntimeError('joint_sim did not publish within 60 s')
-        procs.check_alive()
-        ros.spin_for(0.5)
-        window = CpuWindow(procs.pids())
-        ros.spin_for(ctx.duration)
-        usage = window.finish()['joint_sim']
+        usage = ros.measure(procs, ctx.duration, warm_up=0.5)['joint_sim']
         procs.stop()
         with open(timing_path) as f:
             timing = json.load(f)

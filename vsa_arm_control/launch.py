@@ -47,7 +47,8 @@ import yaml
 
 from .config import NAMESPACE, find_params_file
 from .model import JOINTS, MOTORS
-from .ros_common import EXECUTOR_ENV, float_array, joint_state, make_executor
+from .ros_common import EXECUTOR_ENV, PolledInputs, float_array, joint_state, latest_value_qos, \
+    make_executor
 
 
 @dataclass(frozen=True)
@@ -101,19 +102,27 @@ DEMO_POSES = (  # (q_shoulder, q_elbow [rad], K_shoulder, K_elbow [N m/rad]), 4 
 )
 
 
-class SuiteMonitor(Node):
-    """Prints a one-line status (q, K per joint) and optionally runs the demo."""
+class SuiteMonitor(PolledInputs, Node):
+    """Prints a one-line status (q, K per joint) and optionally runs the demo.
+
+    Its inputs are polled (ros_common.PolledInputs): the newest joint_states and
+    joint_stiffness are taken when a line is printed or a demo pose is sent,
+    not handled at the sim's 1 kHz.
+    """
 
     def __init__(self, context, namespace, demo=False, quiet=False):
         super().__init__('vsa_arm_launch', namespace=namespace, context=context)
         self.q = None
         self.k = None
         self.tty = sys.stdout.isatty()
+        self._inputs = []
         if not quiet or demo:   # --quiet without --demo listens to nothing: no load
-            self.create_subscription(JointState, 'joint_states', self._on_joint_states, 1)
+            self._inputs.append(self.create_polled_subscription(
+                JointState, 'joint_states', self._on_joint_states, latest_value_qos()))
         if not quiet:
-            self.create_subscription(Float64MultiArray, 'joint_stiffness',
-                                     lambda m: setattr(self, 'k', list(m.data)), 1)
+            self._inputs.append(self.create_polled_subscription(
+                Float64MultiArray, 'joint_stiffness',
+                lambda m: setattr(self, 'k', list(m.data)), latest_value_qos()))
             self.create_timer(0.25 if self.tty else 2.0, self._print_status)
         if demo:
             self.setpoint_pub = self.create_publisher(JointState, 'joint_setpoint', 10)
@@ -134,7 +143,12 @@ class SuiteMonitor(Node):
             parts.append(f'{joint} q={self.q[j]:+.3f} rad K={k} N m/rad')
         return ' | '.join(parts)
 
+    def _take_inputs(self):
+        for subscription in self._inputs:
+            self.take_polled(subscription)
+
     def _print_status(self):
+        self._take_inputs()
         if self.tty:
             sys.stdout.write('\r' + self.line().ljust(78))
         else:
@@ -142,6 +156,7 @@ class SuiteMonitor(Node):
         sys.stdout.flush()
 
     def _demo_step(self):
+        self._take_inputs()
         if self.setpoint_pub.get_subscription_count() == 0 or self.q is None:
             return  # the decoupler is not up yet; try on the next tick
         qs, qe, ks, ke = DEMO_POSES[self.demo_index % len(DEMO_POSES)]
