@@ -186,7 +186,8 @@ def latest_value_qos(depth=1) -> QoSProfile:
     ACKNACK: Fast DDS piggybacks a HEARTBEAT on every sample once the writer's
     history is full, which it always is at steady state. That is a second
     message per sample and reader, to protect a sample that is stale before a
-    resend could arrive. Measured on the 6-process loop at 500 Hz: -0.06 core.
+    resend could arrive. Measured on the 6-process loop (polled inputs, 10 s runs):
+    0.89 -> 0.79 core at 500 Hz, 1.44 -> 1.27 cores at 1 kHz.
     """
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
 
@@ -199,11 +200,11 @@ class PolledInputs:
     For latest-value inputs that a timer or another callback consumes: the
     executor's dispatch of one message costs ~45 us of CPU (rclpy's
     EventsExecutor looks up eight attributes, takes, calls; the thread wakes
-    for it), while ``take_polled`` takes what is waiting at the moment of use.
-    The subscription stays on the node (the graph and ``destroy_node`` see it);
-    only ``Node.subscriptions``, which every rclpy executor reads, leaves it out.
-    Measured on the 6-process loop at 500 Hz (PIDs polling motor_setpoint,
-    joint_sim motor_command): -0.13 core.
+    for it), while ``take_polled`` takes what is waiting at the moment of use
+    (2.5 us when nothing is). The subscription stays on the node (the graph
+    and ``destroy_node`` see it); only ``Node.subscriptions``, which every
+    rclpy executor reads, leaves it out. Measured on the 6-process loop at
+    500 Hz, reliable inputs: 1.05 -> 0.89 core.
     """
 
     def __init__(self, *args, **kwargs):
