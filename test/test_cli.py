@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from vsa_arm_control import cli
-from vsa_arm_control.ros_common import float_array, joint_state
+from vsa_arm_control.ros_common import float_array, joint_state, latest_value_qos
 
 WAIT = 30.0  # s, bound on any single wait; only reached when a test fails
 
@@ -354,6 +354,20 @@ def test_pub_delivers_joint_state(ros, run):
     msg = decoupler.setpoints[0]
     assert (list(msg.name), list(msg.position), list(msg.velocity)) == \
         (['elbow'], [-0.3], [0.0])
+
+
+def test_pub_to_a_best_effort_subscriber_delivers_and_says_it_cannot_confirm(ros, run):
+    # The loop's own inputs subscribe best effort (ros_common.latest_value_qos).
+    probe = ros.probe()
+    received = []
+    probe.create_subscription(JointState, 'motor_setpoint', received.append,
+                              latest_value_qos())
+    rc, out, err = run('pub', 'motor_setpoint', 'sensor_msgs/msg/JointState',
+                       '{name: [shoulder_m1], position: [0.25]}')
+    assert rc == 0, err
+    assert 'acknowledged by 0 subscriber(s); 1 best-effort subscriber(s) cannot confirm' in out
+    assert ros.spin_until(lambda: received, WAIT)
+    assert list(received[0].position) == [0.25]
 
 
 # --- status, nodes, topics --------------------------------------------------------

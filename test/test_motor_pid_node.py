@@ -218,10 +218,11 @@ def test_stale_setpoint_holds_the_last_setpoint_without_feedforward(ros):
 
 
 def test_a_new_setpoint_is_taken_by_the_next_state_not_only_by_the_watchdog(ros, monkeypatch):
-    # motor_setpoint is polled: the watchdog (here every 7.5 s) does not take it in
-    # time, so the command answering the state shows the state callback took it.
-    monkeypatch.setattr(motor_pid_node, 'WATCHDOG_MAX_PERIOD_S', 30.0)
-    rig = Rig(ros)
+    # motor_setpoint is polled: the watchdog (here every 15 s, longer than this
+    # test's discovery waits) does not take it in time, so the command answering
+    # the state shows the state callback took it.
+    monkeypatch.setattr(motor_pid_node, 'WATCHDOG_MAX_PERIOD_S', 3600.0)
+    rig = Rig(ros, state_timeout=60.0)
     seen = rig.probe.listen('motor_setpoint', JointState)
     ros.wait_for_subscribers(rig.setpoint_pub, count=2)     # the node and the probe
     values = [0.3 if m == MOTOR else 0.0 for m in MOTORS]

@@ -74,11 +74,21 @@ def test_ordinary_subscriptions_of_the_node_are_still_dispatched(rig):
     assert reader.pushed in list(reader.subscriptions)
 
 
-def test_the_polled_subscription_is_on_the_node_and_is_destroyed_with_it(rig):
+def test_the_polled_subscription_is_on_the_node_and_destroy_subscription_removes_it(rig):
     ros, reader, probe, pub, _echo = rig
     topics = probe.get_subscriber_names_and_types_by_node('reader', '/polled')
     assert ('/polled/polled', ['std_msgs/msg/Float64MultiArray']) in topics
+    assert list(reader.polled_subscriptions) == [reader.polled]
     assert reader.destroy_subscription(reader.polled)
+    assert list(reader.polled_subscriptions) == []
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1)   # the probe's only
+
+
+def test_destroy_node_destroys_the_polled_subscription(rig):
+    ros, reader, _probe, pub, _echo = rig
+    ros.executor.remove_node(reader)
+    ros.nodes.remove(reader)
+    reader.destroy_node()
     assert ros.spin_until(lambda: pub.get_subscription_count() == 1)   # the probe's only
 
 

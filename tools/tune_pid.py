@@ -195,6 +195,8 @@ def _latency_run(ros, args, motors, JointState, joint_state):
             sent[(stamp.sec, stamp.nanosec)] = time.perf_counter()
             state_pub.publish(joint_state(motors, [0.0] * 4, [0.0] * 4, [0.0] * 4,
                                           stamp=stamp))
+            if len(sent) % 100 == 0:     # the PIDs read it best effort: repeat it
+                setpoint_pub.publish(joint_state(motors, [0.1] * 4, [0.0] * 4))
             next_send += period
             if next_send < now:          # fell behind: do not burst
                 next_send = now + period

@@ -27,6 +27,11 @@ keeps depth 1: Fast DDS piggybacks a HEARTBEAT on the data when the writer
 history is full, so the reader acknowledges at once (with depth 10 the ack
 waited for the periodic heartbeat, ~3 s). If the subscriber had not yet
 discovered us when the data arrived, it is resent when it does (reliability).
+A best-effort subscriber (the loop's own inputs: motor_setpoint, motor_states,
+motor_command, joint_states into the decoupler) acknowledges nothing and drops
+data from a writer it has not discovered yet: ``pub`` then waits
+BEST_EFFORT_SETTLE after matching before it publishes, and says that those
+subscribers cannot confirm delivery.
 
 Exit codes: 0 ok; 1 refused by a node, not found or timed out; 2 usage error;
 130 Ctrl-C during a one-shot command (``echo`` and ``status --watch`` are
@@ -48,6 +53,7 @@ TIMEOUT = 5.0            # s, default wait for discovery, services, acknowledgem
 POLL = 0.05              # s, longest single spin_once; bounds the Ctrl-C latency
 GRAPH_QUIET = 0.5        # s, graph unchanged this long -> listing considered complete
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # rmw's node name before discovery info arrives
+BEST_EFFORT_SETTLE = 0.5  # s, after matching, for best-effort readers to discover us
 
 try:  # what ros2 topic echo/pub use; not on PyPI, so usually absent in a pip install
     from rosidl_runtime_py import message_to_yaml, set_message_fields
@@ -526,10 +532,18 @@ def cmd_pub(args):
     except yaml.YAMLError as e:
         raise UsageError(f'VALUES is not valid YAML: {e}') from None
     msg = fill_message(msg_class(), values if values is not None else {})
+    from rclpy.qos import ReliabilityPolicy
     with Session(args.namespace) as s:
         pub = matched_publisher(s, topic, msg_class, args.wait_subscribers, args.timeout)
+        best_effort = sum(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                          for i in s.node.get_subscriptions_info_by_topic(topic))
+        if best_effort:
+            s.spin_until(lambda: False, BEST_EFFORT_SETTLE)
         n = publish_acked(pub, msg, args.timeout)
-    print(f'published 1 message on {topic} (acknowledged by {n} subscriber(s))')
+    note = f'; {best_effort} best-effort subscriber(s) cannot confirm delivery' \
+        if best_effort else ''
+    print(f'published 1 message on {topic} (acknowledged by {n - best_effort} '
+          f'subscriber(s){note})')
     return 0
 
 

@@ -28,8 +28,8 @@ joint_setpoint stream toggling at ~213 Hz; 2-core machine),
 joint_setpoint -> motor_setpoint [us]:
 
     design                       decoupler p50/p99   relay p50/p99   ratio p50
-    timer only (500 Hz)            1408 / 2428         497 /  950      2.84
-    timer + update on setpoint      668 / 1097         614 / 1043      1.09
+    timer only (500 Hz)            1432 / 2455         485 /  935      2.95
+    timer + update on setpoint      697 / 1197         625 / 1141      1.12
 
 JointStates come in and go out serialized (vsa_arm_control.wire), which
 pays for most of Decoupler.update (~50 us per call, ``pure_costs``).

@@ -215,18 +215,32 @@ class PolledInputs:
     def subscriptions(self):
         return (s for s in super().subscriptions if s not in self._polled)
 
+    @property
+    def polled_subscriptions(self):
+        return iter(tuple(self._polled))
+
     def create_polled_subscription(self, msg_type, topic, callback, qos, *, raw=False):
-        """A subscription whose ``callback`` runs only in ``take_polled``."""
+        """A subscription whose ``callback(msg)`` runs only in ``take_polled``.
+
+        Create it in the constructor or in a callback of this node (the spin
+        thread): the executor reads ``subscriptions`` on its next wake-up, by
+        which time the new subscription is marked polled.
+        """
         subscription = self.create_subscription(msg_type, topic, callback, qos, raw=raw)
         self._polled.add(subscription)
         return subscription
 
     def destroy_subscription(self, subscription):
+        destroyed = super().destroy_subscription(subscription)
         self._polled.discard(subscription)
-        return super().destroy_subscription(subscription)
+        return destroyed
 
     def take_polled(self, subscription) -> int:
-        """Run the callback on each message waiting, oldest first; return how many."""
+        """Run the callback on each message waiting, oldest first; return how many.
+
+        An exception in the callback propagates to the caller (the work that
+        wanted the input), as it would from the executor.
+        """
         handle = subscription.handle
         count = 0
         while True:

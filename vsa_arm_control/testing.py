@@ -129,10 +129,26 @@ class RosHarness:
             self.executor.spin_once(timeout_sec=0.01)
 
     def wait_for_subscribers(self, publisher, count=1, timeout=10.0):
-        """Discovery takes 35 ms to 3 s here: wait for matching, never sleep."""
-        ok = self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout)
-        if not ok:
-            raise TimeoutError(f'{publisher.topic_name}: no subscriber after {timeout} s')
+        """Discovery takes 35 ms to 3 s here: wait for matching, never sleep.
+
+        Matching has two sides: the writer's (``count`` subscriptions) and each
+        reader's. A best-effort reader drops samples from a writer it has not
+        matched yet, and nothing resends them, so the in-process readers on the
+        topic (polled ones included) must report a publisher too.
+        """
+        topic = publisher.topic_name
+
+        def matched():
+            return publisher.get_subscription_count() >= count and \
+                all(r.get_publisher_count() >= 1 for r in self._readers(topic))
+        if not self.spin_until(matched, timeout):
+            raise TimeoutError(f'{topic}: not matched with {count} subscriber(s) '
+                               f'after {timeout} s')
+
+    def _readers(self, topic):
+        for node in self.nodes:
+            subscriptions = [*node.subscriptions, *getattr(node, 'polled_subscriptions', ())]
+            yield from (s for s in subscriptions if s.topic_name == topic)
 
     def wait_for_publishers(self, node, topic, count=1, timeout=10.0):
         ok = self.spin_until(lambda: node.count_publishers(topic) >= count, timeout)

@@ -295,6 +295,8 @@ class JointSimNode(PolledInputs, Node):
 
     def _on_reset(self, request, response):
         self.sim.reset()
+        if self._command_sub is not None:
+            self.take_polled(self._command_sub)   # commands from before the reset: dropped
         self._commands.clear()
         self._fresh.clear()
         self._applied = (0.0, 0.0, 0.0, 0.0)
