@@ -29,9 +29,9 @@ waited for the periodic heartbeat, ~3 s). If the subscriber had not yet
 discovered us when the data arrived, it is resent when it does (reliability).
 A best-effort subscriber (the loop's own inputs: motor_setpoint, motor_states,
 motor_command, joint_states into the decoupler) acknowledges nothing and drops
-data from a writer it has not discovered yet: ``pub`` then waits
-BEST_EFFORT_SETTLE after matching before it publishes, and says that those
-subscribers cannot confirm delivery.
+data from a writer it has not discovered yet: with one, ``pub`` and
+``setpoint`` wait BEST_EFFORT_SETTLE after matching before they publish, and
+``pub`` says that those subscribers cannot confirm delivery.
 
 Exit codes: 0 ok; 1 refused by a node, not found or timed out; 2 usage error;
 130 Ctrl-C during a one-shot command (``echo`` and ``status --watch`` are
@@ -350,16 +350,25 @@ def matched_publisher(s, topic, msg_class, subscribers, timeout):
     return pub
 
 
-def publish_acked(pub, msg, timeout):
-    """Publish once; return when every matched subscriber acknowledged it."""
+def publish_acked(s, pub, msg, timeout):
+    """Publish once; return (subscribers that acknowledged it, best-effort subscribers).
+
+    Best-effort subscribers acknowledge nothing and drop data from a writer they
+    have not discovered yet: with any, wait BEST_EFFORT_SETTLE before publishing.
+    """
     from rclpy.duration import Duration
+    from rclpy.qos import ReliabilityPolicy
+    best_effort = sum(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                      for i in s.node.get_subscriptions_info_by_topic(pub.topic_name))
+    if best_effort:
+        s.spin_for(BEST_EFFORT_SETTLE)
     pub.publish(msg)
     end = time.monotonic() + timeout
     while not pub.wait_for_all_acked(Duration(seconds=POLL)):  # short steps: Ctrl-C works
         if time.monotonic() >= end:
             raise CliError(f'message on {pub.topic_name} was not acknowledged by its '
                            f'subscribers within {timeout} s')
-    return pub.get_subscription_count()
+    return pub.get_subscription_count() - best_effort, best_effort
 
 
 def subscriber_nodes(s, topic, timeout):
@@ -532,18 +541,12 @@ def cmd_pub(args):
     except yaml.YAMLError as e:
         raise UsageError(f'VALUES is not valid YAML: {e}') from None
     msg = fill_message(msg_class(), values if values is not None else {})
-    from rclpy.qos import ReliabilityPolicy
     with Session(args.namespace) as s:
         pub = matched_publisher(s, topic, msg_class, args.wait_subscribers, args.timeout)
-        best_effort = sum(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
-                          for i in s.node.get_subscriptions_info_by_topic(topic))
-        if best_effort:
-            s.spin_until(lambda: False, BEST_EFFORT_SETTLE)
-        n = publish_acked(pub, msg, args.timeout)
+        acked, best_effort = publish_acked(s, pub, msg, args.timeout)
     note = f'; {best_effort} best-effort subscriber(s) cannot confirm delivery' \
         if best_effort else ''
-    print(f'published 1 message on {topic} (acknowledged by {n - best_effort} '
-          f'subscriber(s){note})')
+    print(f'published 1 message on {topic} (acknowledged by {acked} subscriber(s){note})')
     return 0
 
 
@@ -563,7 +566,7 @@ def cmd_setpoint(args):
             joints = decoupler_joints(s, args.timeout)
             if joints is not None:
                 check_joints(values, joints)
-        publish_acked(pub, msg, args.timeout)
+        publish_acked(s, pub, msg, args.timeout)
     print('joint setpoint sent: ' + ', '.join(f'{n}={v:g} rad' for n, v in values.items()))
     return 0
 

@@ -115,14 +115,13 @@ class SuiteMonitor(PolledInputs, Node):
         self.q = None
         self.k = None
         self.tty = sys.stdout.isatty()
-        self._inputs = []
         if not quiet or demo:   # --quiet without --demo listens to nothing: no load
-            self._inputs.append(self.create_polled_subscription(
-                JointState, 'joint_states', self._on_joint_states, latest_value_qos()))
+            self.create_polled_subscription(
+                JointState, 'joint_states', self._on_joint_states, latest_value_qos())
         if not quiet:
-            self._inputs.append(self.create_polled_subscription(
+            self.create_polled_subscription(
                 Float64MultiArray, 'joint_stiffness',
-                lambda m: setattr(self, 'k', list(m.data)), latest_value_qos()))
+                lambda m: setattr(self, 'k', list(m.data)), latest_value_qos())
             self.create_timer(0.25 if self.tty else 2.0, self._print_status)
         if demo:
             self.setpoint_pub = self.create_publisher(JointState, 'joint_setpoint', 10)
@@ -144,7 +143,7 @@ class SuiteMonitor(PolledInputs, Node):
         return ' | '.join(parts)
 
     def _take_inputs(self):
-        for subscription in self._inputs:
+        for subscription in self.polled_subscriptions:
             self.take_polled(subscription)
 
     def _print_status(self):
