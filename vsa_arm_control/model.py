@@ -21,6 +21,8 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
+from .parameters import Param, Schema, strip_prefix
+
 GRAVITY = 9.81  # m/s^2
 
 JOINTS = ('shoulder', 'elbow')
@@ -98,35 +100,84 @@ class ArmParams:
         return stiffness_from_sum(self, self.actuator.theta_sum_max)
 
 
+def _model_params():
+    d = ArmParams()
+    s, act, up, fo = d.spring, d.actuator, d.upper_arm, d.forearm
+    pos = dict(low=0.0, low_open=True)
+    nonneg = dict(low=0.0)
+    rows = [
+        ('spring.a', s.a, 'spring fit F = a dl^2 + b dl + c: a (eq. 1)', 'N/m^2', pos),
+        ('spring.b', s.b, 'spring fit: b (eq. 1)', 'N/m', pos),
+        ('spring.c', s.c, 'spring fit: c, the preload at dl = 0 (eq. 1)', 'N', pos),
+        ('spring.max_tension', s.max_tension, 'tendon tension limit', 'N', pos),
+        ('actuator.motor_pulley_radius', act.motor_pulley_radius, 'motor pulley radius Rs',
+         'm', pos),
+        ('actuator.joint_pulley_radius', act.joint_pulley_radius, 'joint pulley radius RJ',
+         'm', pos),
+        ('actuator.rotor_inertia', act.rotor_inertia, 'motor rotor inertia J_m', 'kg m^2', pos),
+        ('actuator.gear_ratio', act.gear_ratio, 'gearbox ratio n (motor turns per output turn)',
+         '', pos),
+        ('actuator.motor_damping', act.motor_damping,
+         'motor viscous damping at the output shaft', 'N m s/rad', nonneg),
+        ('actuator.motor_torque_limit', act.motor_torque_limit,
+         'motor torque limit at the output shaft', 'N m', pos),
+        ('actuator.theta_sum_max', act.theta_sum_max,
+         'upper limit of theta1 + theta2 (sets K max, eq. 12)', 'rad', pos),
+        ('upper_arm.mass', up.mass, 'upper arm mass', 'kg', pos),
+        ('upper_arm.length', up.length, 'upper arm length, shoulder to elbow', 'm', pos),
+        ('upper_arm.com', up.com, 'upper arm centre of mass from the shoulder', 'm', nonneg),
+        ('upper_arm.inertia', up.inertia, 'upper arm inertia about its centre of mass',
+         'kg m^2', nonneg),
+        ('upper_arm.damping', up.damping, 'shoulder joint viscous damping D', 'N m s/rad',
+         nonneg),
+        ('forearm.mass', fo.mass, 'forearm mass', 'kg', nonneg),
+        ('forearm.length', fo.length, 'forearm length, elbow to tip', 'm', pos),
+        ('forearm.com', fo.com, 'forearm centre of mass from the elbow', 'm', nonneg),
+        ('forearm.inertia', fo.inertia, 'forearm inertia about its centre of mass', 'kg m^2',
+         nonneg),
+        ('forearm.damping', fo.damping, 'elbow joint viscous damping', 'N m s/rad', nonneg),
+        ('gravity', d.gravity, 'gravitational acceleration (0 for a horizontal arm)', 'm/s^2',
+         nonneg),
+    ]
+    return [Param(name, float(value), text, unit, read_only=True, **bounds)
+            for name, value, text, unit, bounds in rows]
+
+
+def _model_checks(values):
+    errors = []
+    if values['spring.max_tension'] <= values['spring.c']:
+        errors.append(f'spring.max_tension: must exceed the preload c = {values["spring.c"]} N')
+    for link in ('upper_arm', 'forearm'):
+        com, length = values[f'{link}.com'], values[f'{link}.length']
+        if com > length:
+            errors.append(f'{link}.com: must be <= {link}.length ({length} m), got {com}')
+    return errors
+
+
+#: The arm model as parameters (names as in ``flatten``); nodes declare it under ``model.``.
+MODEL_SCHEMA = Schema(_model_params(), [_model_checks])
+
+
 def validation_errors(params: ArmParams) -> list:
     """All problems with the model parameters, as 'field: reason' strings."""
-    errors = []
+    flat = {}
+    for f in fields(params):
+        value = getattr(params, f.name)
+        if hasattr(value, '__dataclass_fields__'):
+            flat.update({f'{f.name}.{g.name}': getattr(value, g.name) for g in fields(value)})
+        else:
+            flat[f.name] = value
+    # numbers of any real type are fine in code; the schema's float strictness is for ROS
+    flat = {k: float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+            for k, v in flat.items()}
+    return MODEL_SCHEMA.validate(flat)
 
-    def check(name, value, positive=True):
-        if not isinstance(value, (int, float)) or not math.isfinite(value):
-            errors.append(f'{name}: must be a finite number, got {value!r}')
-        elif positive and value <= 0.0:
-            errors.append(f'{name}: must be > 0, got {value}')
-        elif not positive and value < 0.0:
-            errors.append(f'{name}: must be >= 0, got {value}')
 
-    for group, nonneg in (('spring', ()),
-                          ('actuator', ('motor_damping',)),
-                          ('upper_arm', ('damping', 'inertia', 'com')),
-                          ('forearm', ('damping', 'inertia', 'com', 'mass'))):
-        obj = getattr(params, group)
-        for f in fields(obj):
-            check(f'{group}.{f.name}', getattr(obj, f.name), positive=f.name not in nonneg)
-    check('gravity', params.gravity, positive=False)
-    s = params.spring
-    if not errors and s.max_tension <= s.c:
-        errors.append(f'spring.max_tension: must exceed the preload c = {s.c} N')
-    for link in ('upper_arm', 'forearm'):
-        lp = getattr(params, link)
-        if isinstance(lp.com, (int, float)) and isinstance(lp.length, (int, float)) \
-                and lp.com > lp.length:
-            errors.append(f'{link}.com: must be <= {link}.length ({lp.length} m), got {lp.com}')
-    return errors
+def arm_params_from(values: dict, prefix: str = '') -> ArmParams:
+    """ArmParams from {prefix + dotted name: value} (e.g. a node's ``model.*`` parameters)."""
+    params = with_overrides(ArmParams(), strip_prefix(values, prefix) if prefix else values)
+    params.validate()
+    return params
 
 
 def with_overrides(params: ArmParams, flat: dict) -> ArmParams:

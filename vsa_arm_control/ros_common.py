@@ -19,36 +19,11 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .model import ArmParams, flatten, validation_errors, with_overrides
+from .model import MODEL_SCHEMA, ArmParams, arm_params_from
+from .ros_parameters import declare_schema
 from .wire import JointStateData, UnsupportedEncapsulation, decode_joint_state
 
 EXECUTOR_ENV = 'VSA_ARM_EXECUTOR'
-
-MODEL_PARAMETER_DOCS = {
-    'spring.a': 'spring fit F = a dl^2 + b dl + c: a [N/m^2] (eq. 1)',
-    'spring.b': 'spring fit: b [N/m] (eq. 1)',
-    'spring.c': 'spring fit: c, the preload at dl = 0 [N] (eq. 1)',
-    'spring.max_tension': 'tendon tension limit [N]',
-    'actuator.motor_pulley_radius': 'motor pulley radius Rs [m]',
-    'actuator.joint_pulley_radius': 'joint pulley radius RJ [m]',
-    'actuator.rotor_inertia': 'motor rotor inertia J_m [kg m^2]',
-    'actuator.gear_ratio': 'gearbox ratio n (motor turns per output turn)',
-    'actuator.motor_damping': 'motor viscous damping at the output shaft [N m s/rad]',
-    'actuator.motor_torque_limit': 'motor torque limit at the output shaft [N m]',
-    'actuator.theta_sum_max': 'upper limit of theta1 + theta2 [rad] (sets K max, eq. 12)',
-    'upper_arm.mass': 'upper arm mass [kg]',
-    'upper_arm.length': 'upper arm length, shoulder to elbow [m]',
-    'upper_arm.com': 'upper arm centre of mass from the shoulder [m]',
-    'upper_arm.inertia': 'upper arm inertia about its centre of mass [kg m^2]',
-    'upper_arm.damping': 'shoulder joint viscous damping [N m s/rad]',
-    'forearm.mass': 'forearm mass [kg]',
-    'forearm.length': 'forearm length, elbow to tip [m]',
-    'forearm.com': 'forearm centre of mass from the elbow [m]',
-    'forearm.inertia': 'forearm inertia about its centre of mass [kg m^2]',
-    'forearm.damping': 'elbow joint viscous damping [N m s/rad]',
-    'gravity': 'gravitational acceleration [m/s^2]',
-}
-
 
 # --- executors and main() ----------------------------------------------------
 
@@ -131,21 +106,9 @@ def descriptor(description, *, read_only=False, low=None, high=None, additional=
     return d
 
 
-def declare_model_parameters(node, prefix='model') -> ArmParams:
+def declare_model_parameters(node, prefix='model.') -> ArmParams:
     """Declare the arm model as read-only ``model.*`` parameters; return it validated."""
-    defaults = flatten(ArmParams())
-    values = {}
-    for name, value in defaults.items():
-        full = f'{prefix}.{name}'
-        d = descriptor(MODEL_PARAMETER_DOCS.get(name, name), read_only=True)
-        d.type = ParameterType.PARAMETER_DOUBLE
-        node.declare_parameter(full, value, d)
-        values[name] = node.get_parameter(full).value
-    params = with_overrides(ArmParams(), values)
-    problems = validation_errors(params)
-    if problems:
-        raise ValueError(f'{node.get_name()}: invalid model parameters: ' + '; '.join(problems))
-    return params
+    return arm_params_from(declare_schema(node, MODEL_SCHEMA.prefixed(prefix)), prefix)
 
 
 def on_own_parameters(node, owns, validate, apply):
