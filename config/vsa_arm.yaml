@@ -34,6 +34,10 @@
         inertia: 0.0010416666666666667  # kg m^2, m l^2 / 12
         damping: 0.04               # N m s/rad. ASSUMPTION: same as the shoulder
       gravity: 9.81                 # m/s^2
+      limits:                       # ASSUMPTION: software joint limits of the rig (shoulder, elbow);
+                                    #   the simulator's end stops sit a little beyond them
+        lower: [-2.0, -2.0]         # rad
+        upper: [2.0, 2.0]           # rad
 
 /vsa_arm/decoupler:
   ros__parameters:

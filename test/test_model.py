@@ -174,7 +174,8 @@ def test_config_file_equals_code_defaults_and_writes_floats():
     flat = config.node_parameters(path, '/**')
     model_values = {k: v for k, v in flat.items() if k.startswith('model.')}
     assert set(model_values) == {'model.' + k for k in model.flatten(P)}
-    assert all(isinstance(v, float) for v in model_values.values())
+    assert all(isinstance(v, float) or all(isinstance(e, float) for e in v)
+               for v in model_values.values())
 
 
 def test_spring_params_are_si():

@@ -69,6 +69,18 @@ class LinkParams:
 
 
 @dataclass(frozen=True)
+class JointLimits:
+    """Software position limits per joint, JOINTS order [rad] (ASSUMPTION for the rig).
+
+    Setpoints outside them are refused; the simulator puts its mechanical end
+    stops a little beyond them.
+    """
+
+    lower: tuple = (-2.0, -2.0)   # rad, (shoulder, elbow)
+    upper: tuple = (2.0, 2.0)     # rad
+
+
+@dataclass(frozen=True)
 class ArmParams:
     """The whole 2-DOF arm: one spring law, one actuator design, two links."""
 
@@ -82,6 +94,7 @@ class ArmParams:
     forearm: LinkParams = field(default_factory=lambda: LinkParams(
         mass=0.2, length=0.25, com=0.125, inertia=0.2 * 0.25 ** 2 / 12.0, damping=0.04))
     gravity: float = GRAVITY    # m/s^2 (set 0 for a horizontal arm)
+    limits: JointLimits = field(default_factory=JointLimits)
 
     def validate(self) -> None:
         """Raise ValueError naming the first field that is not physical."""
@@ -138,8 +151,13 @@ def _model_params():
         ('forearm.damping', fo.damping, 'elbow joint viscous damping', 'N m s/rad', nonneg),
         ('gravity', d.gravity, 'gravitational acceleration (0 for a horizontal arm)', 'm/s^2',
          nonneg),
+        ('limits.lower', list(d.limits.lower), 'lower joint position limits (shoulder, elbow)',
+         'rad', dict(length=2, low=-math.pi, high=math.pi)),
+        ('limits.upper', list(d.limits.upper), 'upper joint position limits (shoulder, elbow)',
+         'rad', dict(length=2, low=-math.pi, high=math.pi)),
     ]
-    return [Param(name, float(value), text, unit, read_only=True, **bounds)
+    return [Param(name, value if isinstance(value, list) else float(value), text, unit,
+                  read_only=True, **bounds)
             for name, value, text, unit, bounds in rows]
 
 
@@ -151,6 +169,9 @@ def _model_checks(values):
         com, length = values[f'{link}.com'], values[f'{link}.length']
         if com > length:
             errors.append(f'{link}.com: must be <= {link}.length ({length} m), got {com}')
+    lower, upper = values['limits.lower'], values['limits.upper']
+    if not all(lo < hi for lo, hi in zip(lower, upper)):
+        errors.append(f'limits: need lower < upper per joint, got {list(lower)} / {list(upper)}')
     return errors
 
 
@@ -167,10 +188,16 @@ def validation_errors(params: ArmParams) -> list:
             flat.update({f'{f.name}.{g.name}': getattr(value, g.name) for g in fields(value)})
         else:
             flat[f.name] = value
-    # numbers of any real type are fine in code; the schema's float strictness is for ROS
-    flat = {k: float(v) if isinstance(v, int) and not isinstance(v, bool) else v
-            for k, v in flat.items()}
-    return MODEL_SCHEMA.validate(flat)
+    return MODEL_SCHEMA.validate(_as_floats(flat))
+
+
+def _as_floats(flat):
+    """Numbers of any real type are fine in code; the schema's float strictness is for ROS."""
+    def conv(v):
+        if isinstance(v, (list, tuple)):
+            return [conv(e) for e in v]
+        return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+    return {k: conv(v) for k, v in flat.items()}
 
 
 def arm_params_from(values: dict, prefix: str = '') -> ArmParams:
@@ -197,7 +224,9 @@ def with_overrides(params: ArmParams, flat: dict) -> ArmParams:
         unknown = set(values) - {f.name for f in fields(sub)}
         if unknown:
             raise KeyError(f'unknown model parameters {sorted(group + "." + u for u in unknown)}')
-        top[group] = replace(sub, **{k: float(v) for k, v in values.items()})
+        top[group] = replace(sub, **{k: tuple(float(e) for e in v) if isinstance(v, (list, tuple))
+                                     or hasattr(v, 'tolist') else float(v)
+                                     for k, v in values.items()})
     return replace(params, **top)
 
 
@@ -208,7 +237,9 @@ def flatten(params: ArmParams) -> dict:
         value = getattr(params, f.name)
         if hasattr(value, '__dataclass_fields__'):
             for g in fields(value):
-                flat[f'{f.name}.{g.name}'] = float(getattr(value, g.name))
+                v = getattr(value, g.name)
+                flat[f'{f.name}.{g.name}'] = [float(e) for e in v] if isinstance(v, tuple) \
+                    else float(v)
         else:
             flat[f.name] = float(value)
     return flat
