@@ -178,3 +178,11 @@ def test_module_is_pure():
     imported |= {n.module.split('.')[0] for n in ast.walk(tree)
                  if isinstance(n, ast.ImportFrom) and n.module}
     assert not imported & {'rclpy', 'sensor_msgs', 'std_msgs'}
+
+
+def test_malformed_bytes_in_another_encapsulation_are_a_value_error():
+    """rclpy's own deserializer raises RMWError; read_joint_state turns it into ValueError,
+    the error every node already handles (a node must survive any bytes)."""
+    from vsa_arm_control.ros_common import read_joint_state
+    with pytest.raises(ValueError, match='malformed'):
+        read_joint_state(b'\x00\x03\x00\x00' + b'\xff' * 40)

@@ -262,7 +262,10 @@ def read_joint_state(raw: bytes) -> JointStateData:
     try:
         return decode_joint_state(raw)
     except UnsupportedEncapsulation:
-        msg = deserialize_message(raw, JointState)
+        try:
+            msg = deserialize_message(raw, JointState)
+        except Exception as exc:  # noqa: BLE001 - rclpy raises RMWError (a RuntimeError)
+            raise ValueError(f'malformed message ({len(raw)} bytes): {exc}') from None
         return JointStateData(msg.header.stamp.sec, msg.header.stamp.nanosec,
                               msg.header.frame_id, tuple(msg.name), tuple(msg.position),
                               tuple(msg.velocity), tuple(msg.effort))
