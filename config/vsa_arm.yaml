@@ -42,15 +42,30 @@
 /vsa_arm/decoupler:
   ros__parameters:
     joints: [shoulder, elbow]
-    rate: 500.0                     # Hz, decoupler update rate
-    command_timeout: 0.0            # s without a setpoint -> hold position (0 = latch)
+    update_rate: 500.0              # Hz
+    update_on_setpoint: true        # also update when a joint_setpoint arrives
+    setpoint_timeout: 0.0           # s without a joint_setpoint -> hold position (0 = latch)
     gravity_compensation: true      # feed the 2-link gravity torque forward
+    inertia_feedforward: true       # feed M(q) q'' + Coriolis of the reference forward
     stiffness_policy: nearest       # nearest | reject (infeasible K requests)
-    max_position_rate: 2.0          # rad/s, slew limit on q_d
-    max_stiffness_rate: 10.0        # N m/rad/s, slew limit on K_d
-    position_correction_gain: 0.0   # 1/s, outer integral on q error (0 = off)
-    position_correction_limit: 0.2  # rad, clamp of that correction
-    damping_ratio: 0.3              # joint damping injected through the springs (0 = passive)
+    damping_ratio: 0.7              # joint damping the impedance law aims for
+    motor_bandwidth: 110.0          # rad/s, the motor loops' bandwidth (PID gains below)
+    load_integral_time: 0.25        # s, integral time of the load estimate (0 = off)
+    load_integral_limit: 3.0        # N m, clamp of the load estimate
+    min_tension: 3.0                # N each tendon keeps at the commanded equilibrium
+    torque_margin: 0.3              # N m of spring torque kept free for feedback
+    motor_torque_reserve: 0.3       # fraction of the motor torque kept for motion
+    stiffness_relax_rate: 0.5       # N m/rad/s, a raised K is given back this slowly
+    feedforward_filter_time: 0.02   # s, low-pass of the inertial feed-forward
+    deflection_budget: 0.1          # rad, M a / K the reference acceleration may ask
+    jerk_time: 0.1                  # s, jerk limit = deflection_budget K / (M jerk_time)
+    trajectory:                     # reference limits per joint (shoulder, elbow)
+      max_velocity: [2.0, 3.0]                 # rad/s
+      max_acceleration: [10.0, 20.0]           # rad/s^2
+      max_jerk: [80.0, 300.0]                  # rad/s^3
+      max_stiffness_rate: [10.0, 10.0]         # N m/rad/s
+      max_stiffness_acceleration: [60.0, 60.0] # N m/rad/s^2
+      max_stiffness_jerk: [600.0, 600.0]       # N m/rad/s^3
     shoulder:
       stiffness: 5.0                # N m/rad
     elbow:
@@ -59,78 +74,78 @@
 /vsa_arm/shoulder_m1_pid:
   ros__parameters:
     motor: shoulder_m1
-    rate: 1000.0                    # Hz, timer rate if trigger = timer
-    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
-    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
-    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
-      p: 150.0                      # N m/rad
-      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
-      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
-      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
-      i_clamp_min: -3.0
+    motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
+    motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
+    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
+      p: 800.0                      # N m/rad
+      i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
+      d: 13.0                       # N m s/rad on the measured velocity
+      i_clamp_max: 2.0              # N m, integral term bounds
+      i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
       u_clamp_min: -6.0
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
 
 /vsa_arm/shoulder_m2_pid:
   ros__parameters:
     motor: shoulder_m2
-    rate: 1000.0                    # Hz, timer rate if trigger = timer
-    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
-    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
-    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
-      p: 150.0                      # N m/rad
-      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
-      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
-      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
-      i_clamp_min: -3.0
+    motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
+    motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
+    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
+      p: 800.0                      # N m/rad
+      i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
+      d: 13.0                       # N m s/rad on the measured velocity
+      i_clamp_max: 2.0              # N m, integral term bounds
+      i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
       u_clamp_min: -6.0
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
 
 /vsa_arm/elbow_m1_pid:
   ros__parameters:
     motor: elbow_m1
-    rate: 1000.0                    # Hz, timer rate if trigger = timer
-    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
-    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
-    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
-      p: 150.0                      # N m/rad
-      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
-      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
-      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
-      i_clamp_min: -3.0
+    motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
+    motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
+    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
+      p: 800.0                      # N m/rad
+      i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
+      d: 13.0                       # N m s/rad on the measured velocity
+      i_clamp_max: 2.0              # N m, integral term bounds
+      i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
       u_clamp_min: -6.0
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
 
 /vsa_arm/elbow_m2_pid:
   ros__parameters:
     motor: elbow_m2
-    rate: 1000.0                    # Hz, timer rate if trigger = timer
-    state_timeout: 0.1              # s without motor_states -> zero torque, integrator reset
-    setpoint_timeout: 1.0           # s without motor_setpoint -> hold the last setpoint
-    gains:                          # tuned with tools/tune_pid.py for the default arm at 1 kHz
-      p: 150.0                      # N m/rad
-      i: 50.0                       # N m/(rad s), slow trim of the spring load (p/i = 3 s)
-      d: 6.0                        # N m s/rad on the measured velocity (zeta 0.98 with D_m)
-      i_clamp_max: 3.0              # N m, integral term bounds (spring load <= ~1.5 N m)
-      i_clamp_min: -3.0
+    motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
+    motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
+    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
+      p: 800.0                      # N m/rad
+      i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
+      d: 13.0                       # N m s/rad on the measured velocity
+      i_clamp_max: 2.0              # N m, integral term bounds
+      i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
       u_clamp_min: -6.0
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 6.0     # N m s/rad on theta_dot_d
+      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
 
 /vsa_arm/joint_sim:
   ros__parameters:

@@ -1,55 +1,81 @@
-"""Pins the pure control loop without ROS: Decoupler -> 4 x Pid -> plant (RK4, 1 kHz).
+"""Pins the control targets on the pure loop (decoupler -> 4 PIDs -> plant, no ROS).
 
-With the default gains, gravity feed-forward and damping injection, the arm
-reaches (q_d, K_d) on both joints: |q - q_d| <= 0.01 rad and the plant's
-actual stiffness within 2 % of K_d; without damping injection the arm rings
-(the passive joint damping ratio is ~0.04), which is why it exists.
+Default config, both joints controlled, gravity on (vsa_arm_sim.experiments):
+
+* a 0.6 rad shoulder step at K = 4, 6, 10 N m/rad: overshoot <= 5 %, within
+  2 % in <= 0.8 s and within 0.01 rad in <= 1.0 s (K = 4 is raised by the
+  decoupler to keep the tendons taut with margin at 0.6 rad: the targets apply
+  to the K it uses, which the test reads back);
+* a 1 rad, 4 s sine at K >= 4: RMS error <= 0.03 rad after the first period;
+* 0.5 kg appearing at the upper-arm tip at 80 deg: back within 0.01 rad in
+  <= 2 s at K = 4 and 8;
+* an 8 N m, 50 ms shoulder pulse anywhere in the feasible stiffness range:
+  the arm comes back to rest at its setpoint (no limit cycle) and both tendons
+  are taut again within 1 s;
+* with the damping switched off the arm rings, which is why it exists.
 """
+
+import math
 
 import numpy as np
 import pytest
 
-from vsa_arm_control.decoupler import Decoupler, DecouplerConfig
-from vsa_arm_control.model import ArmParams
-from vsa_arm_control.pid import Gains, Pid
-from vsa_arm_sim.integrator import Simulation
-from vsa_arm_sim.plant import ArmPlant
-
-P = ArmParams()
-DT = 1e-3
+from vsa_arm_control.decoupler import DecouplerConfig
+from vsa_arm_sim import experiments as ex
 
 
-def run(q_d, k_d, seconds, config=DecouplerConfig()):
-    """Closed loop from rest (hanging, motors at 0); returns q, K histories."""
-    plant = ArmPlant(P)
-    sim = Simulation(plant, DT, 1)
-    core = Decoupler(P, config)
-    pids = [Pid(Gains()) for _ in range(4)]
-    x = sim.x
-    core.reset(x[:2], [P.stiffness_min] * 2)
-    qs, ks = [], []
-    out = None
-    for n in range(int(seconds / DT)):
-        if n % 2 == 0:                       # decoupler at 500 Hz, PIDs at 1 kHz
-            out = core.update(2 * DT, q_d, k_d, x[:2], x[2:4])
-        u = [pids[i].update(out.theta[i], x[4 + i], DT, setpoint_velocity=out.theta_rate[i],
-                            measured_velocity=x[8 + i]) for i in range(4)]
-        x = sim.step(u + [0.0, 0.0])
-        qs.append(x[:2])
-        ks.append(plant.outputs(x).stiffness)
-    return np.array(qs), np.array(ks)
+@pytest.mark.parametrize('stiffness', [4.0, 6.0, 10.0])
+def test_shoulder_step_is_well_damped_and_fast(stiffness):
+    r = ex.step(0, (0.0, 0.0), 0.6, (stiffness, 5.0))
+    q = r.q[:, 0]
+    assert ex.overshoot(r.t, q, 0.0, 0.6) <= 0.05
+    assert ex.settling_time(r.t, q, 0.6, 0.02 * 0.6) <= 0.8
+    assert ex.settling_time(r.t, q, 0.6, 0.01) <= 1.0
+    assert r.stiffness_used[0] >= stiffness - 1e-9
+    assert np.max(np.abs(r.q[:, 1])) <= 0.01                 # the elbow holds meanwhile
 
 
-@pytest.mark.parametrize('q_d,k_d', [((0.6, 0.3), (6.0, 4.0)), ((1.0, -0.4), (8.0, 3.0)),
-                                     ((-0.5, 0.8), (4.0, 6.0))])
-def test_reaches_position_and_stiffness(q_d, k_d):
-    qs, ks = run(q_d, k_d, 4.0)
-    np.testing.assert_allclose(qs[-1], q_d, atol=0.01)
-    np.testing.assert_allclose(ks[-1], k_d, rtol=0.02)
-    # and stays there over the last second
-    assert np.max(np.abs(qs[-1000:] - np.array(q_d))) <= 0.01
+@pytest.mark.parametrize('joint,stiffness', [(0, 4.0), (0, 10.0), (1, 4.0)])
+def test_sine_is_tracked_within_3_centiradians(joint, stiffness):
+    k = [5.0, 5.0]
+    k[joint] = stiffness
+    r = ex.sine(joint, 1.0, 4.0, tuple(k), cycles=2.0)
+    after = r.t >= 4.0
+    wanted = np.sin(2 * math.pi * r.t[after] / 4.0)
+    assert ex.rms(r.q[after, joint] - wanted) <= 0.03
 
 
-def test_without_damping_injection_the_arm_rings():
-    qs, _ = run((0.6, 0.3), (6.0, 4.0), 4.0, DecouplerConfig(damping_ratio=0.0))
-    assert np.max(np.abs(qs[-1000:, 0] - 0.6)) > 0.05
+@pytest.mark.parametrize('stiffness', [4.0, 8.0])
+def test_unknown_tip_load_is_rejected_within_2_s(stiffness):
+    q = (math.radians(80), 0.0)
+    r = ex.load(0.5, q, (stiffness, 5.0))
+    assert np.max(np.abs(r.q[:, 0] - q[0])) > 0.05           # it did sag first
+    assert ex.settling_time(r.t, r.q[:, 0], q[0], 0.01) <= 2.0
+
+
+@pytest.mark.parametrize('stiffness', [0.6, 4.0, 10.0])
+@pytest.mark.parametrize('torque', [8.0, -8.0])
+def test_shoulder_pulse_ends_at_rest_with_taut_tendons(stiffness, torque):
+    q = (0.5, 0.0)
+    r = ex.pulse(0, torque, 0.05, q, (stiffness, 5.0), seconds=5.0)
+    tail = r.t >= r.t[-1] - 1.0
+    assert np.max(np.abs(r.q[tail] - q)) <= 0.01
+    assert np.max(np.abs(r.dq[tail])) <= 0.05
+    assert ex.time_taut_again(r.t, r.tension_min, 0.05) <= 1.0
+
+
+def test_without_damping_the_arm_rings():
+    config = DecouplerConfig(damping_ratio=0.0, load_integral_time=0.0)
+    r = ex.pulse(0, 8.0, 0.05, (0.5, 0.0), (6.0, 5.0), seconds=3.0, config=config)
+    tail = r.t >= r.t[-1] - 1.0
+    assert np.max(np.abs(r.q[tail, 0] - 0.5)) > 0.05
+
+
+def test_metrics_on_known_curves():
+    t = np.linspace(0.0, 1.0, 101)
+    x = np.where(t < 0.5, t * 2.2, 1.0)            # overshoots to 1.1, settles at 0.5 s
+    x[50:] = 1.0
+    assert ex.overshoot(t, x, 0.0, 1.0) == pytest.approx(0.078, abs=1e-9)
+    assert ex.settling_time(t, x, 1.0, 0.01) == pytest.approx(0.5)
+    assert ex.settling_time(t, t, 2.0, 0.01) == math.inf
+    assert ex.rms(np.array([3.0, -3.0])) == 3.0

@@ -1,229 +1,173 @@
-"""Pins the pure decoupler: eq. 15 inverts eqs. 12-13, feasibility bounds, policy, slew.
+"""Pins the decoupler's behaviour (vsa_arm_control.decoupler, pure).
 
-Decoupling then evaluating eqs. 12-13 returns (q_d, K_d); the spring torque at
-q_d equals the load; the stiffness interval is right on analytic cases (the
-Table I shoulder link at q = 1 rad needs K >= 3.30 N m/rad); the stateful
-Decoupler starts where the arm is and slews.
+It starts holding the measured position at the stiffness the motors give; at
+rest its motor targets are eq. 15 for the reference and the gravity load, with
+the spring load Rs F as feed-forward torque; setpoints outside the joint
+limits are refused; an infeasible K_d is raised (and flagged) into the
+interval that keeps both tendons at the minimum tension; a load it does not
+model is learnt by the integral, clamped, and not during a swing; the damping
+it injects follows the design rule and is bounded; a setpoint timeout holds
+the reference where it is.
 """
 
 from dataclasses import replace
 import math
 
-import numpy as np
-from numpy.testing import assert_allclose
 import pytest
 
 from vsa_arm_control import model
-from vsa_arm_control.decoupler import Decoupler, DecouplerConfig, FLAG_INFEASIBLE, \
-    FLAG_STIFFNESS_ADJUSTED, decouple, feasible_stiffness, nearest_feasible, slew, \
-    stiffness_rejection, taut_stiffness_min, tension_stiffness_interval
-from vsa_arm_control.model import ArmParams, LinkParams
+from vsa_arm_control.decoupler import CONFIG_SCHEMA, FLAG_HOLDING, FLAG_STIFFNESS_ADJUSTED, \
+    Decoupler, DecouplerConfig, damping_limit
+from vsa_arm_control.equilibrium import decouple, min_stretch, stiffness_of_motors, \
+    taut_stiffness_min
+from vsa_arm_control.model import ArmParams
 
 P = ArmParams()
-SHOULDER_ALONE = replace(P, forearm=LinkParams(mass=0.0, length=0.25, com=0.125, inertia=0.0))
 
 
-def cases():
-    """(q_d, K_d, T) spread over the feasible range."""
-    out = []
-    for q_d in (-1.2, 0.0, 0.4, 1.0):
-        for load in (-0.8, 0.0, 0.3, 1.0):
-            lo, hi = feasible_stiffness(P, load)
-            for frac in (0.0, 0.3, 1.0):
-                out.append((q_d, lo + frac * (hi - lo), load))
-    return out
+def started(q=(0.3, -0.2), theta=(0.6, 0.5, 0.4, 0.45), config=DecouplerConfig()):
+    core = Decoupler(P, config)
+    core.start(0.0, q, theta)
+    return core
 
 
-@pytest.mark.parametrize('q_d,k_d,load', cases())
-def test_decouple_inverts_eqs_12_13(q_d, k_d, load):
-    th1, th2 = decouple(P, q_d, k_d, load)
-    assert model.stiffness_from_sum(P, th1 + th2) == pytest.approx(k_d, abs=1e-9)
-    assert model.equilibrium_offset(P, th1, th2) - load / k_d == pytest.approx(q_d, abs=1e-9)
-    assert model.joint_torque(P, q_d, th1, th2) == pytest.approx(load, abs=1e-9)
-    assert model.equilibrium(P, th1, th2, load) == pytest.approx(q_d, abs=1e-9)
-    dl1, dl2 = model.tendon_stretch(P.actuator, q_d, th1, th2)
-    assert min(dl1, dl2) >= -1e-12                        # both taut inside the interval
-    assert th1 + th2 <= P.actuator.theta_sum_max + 1e-12
+def settle(core, seconds=3.0, t0=0.0, dt=0.002):
+    """Update with the arm following the reference exactly, for ``seconds``."""
+    t = t0
+    while t < t0 + seconds:
+        (q, dq, _), _ = core.reference.sample(t)
+        out = core.update(t, q, dq)
+        t += dt
+    return out, t
 
 
-def test_table1_shoulder_at_one_radian_needs_3_3():
-    load = model.gravity_torques(SHOULDER_ALONE, 1.0, 0.0)[0]
-    assert load == pytest.approx(0.750, abs=1e-3)
-    lo, hi = feasible_stiffness(SHOULDER_ALONE, load)
-    assert lo == pytest.approx(3.30, abs=0.01)
-    assert hi == pytest.approx(P.stiffness_max)
-    # At the bound the unloaded tendon sits exactly at dl = 0 ...
-    th1, th2 = decouple(P, 1.0, lo, load)
-    dl1, dl2 = model.tendon_stretch(P.actuator, 1.0, th1, th2)
-    assert min(dl1, dl2) == pytest.approx(0.0, abs=1e-12)
-    # ... and just below it goes slack.
-    th1, th2 = decouple(P, 1.0, lo - 0.05, load)
-    assert min(model.tendon_stretch(P.actuator, 1.0, th1, th2)) < 0.0
+def test_starts_holding_the_measured_position_and_motor_stiffness():
+    core = started()
+    (targets, status, _) = core.update(0.0, (0.3, -0.2), (0.0, 0.0))
+    assert [s.q_command for s in status] == pytest.approx([0.3, -0.2])
+    k0 = stiffness_of_motors(P, 0.6, 0.5)
+    assert status[0].stiffness_requested == pytest.approx(k0)
 
 
-def test_forearm_raises_the_shoulder_bound():
-    load = model.gravity_torques(P, 1.0, 0.0)[0]
-    assert taut_stiffness_min(P, load) > 3.4
+def test_at_rest_the_targets_are_eq15_for_the_gravity_load():
+    core = started()
+    core.set_stiffness(0.0, (6.0, 4.0))
+    core.set_joint_setpoint(0.0, (0.5, 0.2))
+    (targets, status, _), t = settle(core)
+    load = model.gravity_torques(P, 0.5, 0.2)
+    for j, k in enumerate((6.0, 4.0)):
+        th1, th2 = decouple(P, 0.5 if j == 0 else 0.2, k, float(load[j]))
+        assert targets.theta[2 * j:2 * j + 2] == pytest.approx((th1, th2), abs=1e-6)
+        # feed-forward: the spring load on each motor at that equilibrium
+        f1, f2 = model.tendon_tensions(P, 0.5 if j == 0 else 0.2, th1, th2)
+        rs = P.actuator.motor_pulley_radius
+        assert targets.effort[2 * j:2 * j + 2] == pytest.approx((rs * f1, rs * f2), abs=1e-6)
+    assert targets.theta_rate == pytest.approx((0.0,) * 4, abs=1e-9)
 
 
-def test_unloaded_interval_is_the_model_range():
-    assert feasible_stiffness(P, 0.0) == pytest.approx((P.stiffness_min, P.stiffness_max))
+def test_setpoint_outside_the_joint_limits_is_refused_with_the_range():
+    core = started()
+    reason = core.setpoint_rejection({'shoulder': 2.5}, ('shoulder', 'elbow'))
+    assert 'shoulder 2.5 rad outside the joint limits [-2, 2] rad' == reason
+    assert core.setpoint_rejection({'elbow': 1e9}, ('shoulder', 'elbow'))
+    assert core.setpoint_rejection({'shoulder': 1.9, 'elbow': -1.9},
+                                   ('shoulder', 'elbow')) is None
 
 
-def test_bound_is_symmetric_in_load_sign():
-    assert feasible_stiffness(P, 0.7) == pytest.approx(feasible_stiffness(P, -0.7))
+def test_infeasible_stiffness_is_raised_to_keep_the_minimum_tension():
+    config = DecouplerConfig(torque_margin=0.0)
+    core = started(config=config)
+    core.set_stiffness(0.0, (2.0, 5.0))
+    core.set_joint_setpoint(0.0, (1.2, 0.0))
+    (targets, status, _), _ = settle(core, seconds=6.0)
+    load = float(model.gravity_torques(P, 1.2, 0.0)[0])
+    need = taut_stiffness_min(P, load, min_stretch(P, config.min_tension))
+    assert status[0].stiffness_effective == pytest.approx(need, rel=1e-3)
+    assert status[0].flags & FLAG_STIFFNESS_ADJUSTED
+    assert status[0].tension_margin == pytest.approx(0.0, abs=0.05)
+    th = targets.theta[:2]
+    assert min(model.tendon_tensions(P, 1.2, *th)) == pytest.approx(3.0, abs=0.05)
 
 
-def test_tension_limit_bites_for_huge_loads():
-    strong = replace(P, actuator=replace(P.actuator, theta_sum_max=40.0))
-    lo, hi = tension_stiffness_interval(strong, 50.0)
-    k = 0.5 * (lo + hi)
-    th1, th2 = decouple(strong, 0.0, k, 50.0)
-    dl = max(model.tendon_stretch(strong.actuator, 0.0, th1, th2))
-    assert model.spring_force(P.spring, dl) <= P.spring.max_tension * (1 + 1e-9)
-    th1, th2 = decouple(strong, 0.0, hi * 1.01, 50.0)
-    dl = max(model.tendon_stretch(strong.actuator, 0.0, th1, th2))
-    assert model.spring_force(P.spring, dl) > P.spring.max_tension
-    assert math.isnan(tension_stiffness_interval(P, 1e4)[0])
+def test_an_unknown_load_is_learnt_by_the_clamped_integral():
+    core = started(q=(0.5, 0.0), theta=(1.0, 1.0, 1.0, 1.0))
+    t = 0.0
+    for _ in range(500):   # held 0.05 rad low by a load it does not know
+        _, status, _ = core.update(t, (0.45, 0.0), (0.0, 0.0))
+        t += 0.002
+    assert status[0].load_estimate > 0.1
+    for _ in range(20000):
+        _, status, _ = core.update(t, (0.2, 0.0), (0.0, 0.0))
+        t += 0.002
+    assert status[0].load_estimate == pytest.approx(DecouplerConfig().load_integral_limit)
 
 
-def test_infeasible_load_gives_an_empty_interval():
-    lo, hi = feasible_stiffness(P, 8.0)                   # more than 10 N m/rad can carry
-    assert lo > hi
+def test_the_integral_does_not_learn_during_a_swing():
+    core = started(q=(0.5, 0.0), theta=(1.0, 1.0, 1.0, 1.0))
+    _, status, _ = core.update(0.0, (0.4, 0.0), (3.0, 0.0))
+    _, status, _ = core.update(0.002, (0.4, 0.0), (3.0, 0.0))
+    assert status[0].load_estimate == 0.0
 
 
-@pytest.mark.parametrize('k,interval,expected', [
-    (5.0, (3.3, 10.0), 5.0), (1.0, (3.3, 10.0), 3.3), (12.0, (3.3, 10.0), 10.0),
-    (5.0, (11.0, 10.0), 10.0)])
-def test_nearest_policy(k, interval, expected):
-    assert nearest_feasible(k, interval) == expected
+@pytest.mark.parametrize('ratio,expected', [(0.0, 0.8), (0.2, 0.58), (0.5, 0.25), (2.0, 0.1)])
+def test_damping_limit_follows_the_cascade_analysis(ratio, expected):
+    assert damping_limit(ratio) == pytest.approx(expected)
 
 
-def test_stiffness_rejection_reasons():
-    assert stiffness_rejection(P, 5.0) is None
-    assert 'outside the model range' in stiffness_rejection(P, 20.0)
-    assert 'outside the model range' in stiffness_rejection(P, 0.1)
-    assert 'finite' in stiffness_rejection(P, math.nan)
-    assert 'infeasible' in stiffness_rejection(P, 2.0, load_torque=0.75)
-    assert stiffness_rejection(P, 2.0, load_torque=0.0) is None
+def _equilibrium_of(targets, j):
+    th1, th2 = targets.theta[2 * j:2 * j + 2]
+    return model.equilibrium_offset(P, th1, th2)
 
 
-def test_slew_limits_each_step():
-    assert_allclose(slew(np.array([0.0, 1.0]), np.array([1.0, 0.0]), 2.0, 0.1), [0.2, 0.8])
-    assert_allclose(slew(np.array([0.0]), np.array([0.05]), 2.0, 0.1), [0.05])
+def test_injected_damping_moves_the_equilibrium_against_the_velocity_and_is_bounded():
+    core = started(q=(0.0, 0.0), theta=(1.0, 1.0, 1.0, 1.0))
+    rest, _, _ = core.update(0.0, (0.0, 0.0), (0.0, 0.0))
+    slow, _, _ = core.update(0.002, (0.0, 0.0), (0.1, 0.0))
+    k = stiffness_of_motors(P, 1.0, 1.0)
+    m = model.mass_matrix(P, 0.0)[0][0]
+    zeta = min(0.7, damping_limit(math.sqrt(k / m) / DecouplerConfig().motor_bandwidth))
+    d_inj = 2 * zeta * math.sqrt(k * m) - P.upper_arm.damping
+    shift = _equilibrium_of(slow, 0) - _equilibrium_of(rest, 0)
+    assert shift == pytest.approx(-d_inj * 0.1 / k, rel=1e-3)
+    fast, _, _ = core.update(0.004, (0.0, 0.0), (50.0, 0.0))
+    fast_more, _, _ = core.update(0.006, (0.0, 0.0), (100.0, 0.0))
+    # beyond the motors' reach the damping torque stops growing
+    assert abs(_equilibrium_of(fast, 0) - _equilibrium_of(fast_more, 0)) < 1e-9
 
 
-def test_config_validation():
-    assert DecouplerConfig().validate() == []
-    problems = DecouplerConfig(stiffness_policy='soft', max_position_rate=0.0).validate()
-    assert any('stiffness_policy' in p for p in problems)
-    assert any('max_position_rate' in p for p in problems)
+def test_setpoint_timeout_holds_where_the_reference_is():
+    core = started(q=(0.0, 0.0), theta=(1.0, 1.0, 1.0, 1.0),
+                   config=DecouplerConfig(setpoint_timeout=0.1))
+    core.set_joint_setpoint(0.0, (1.0, 0.0))
+    timed_out = False
+    t = 0.0
+    while not timed_out:
+        t += 0.002
+        _, status, timed_out = core.update(t, (0.0, 0.0), (0.0, 0.0))
+    assert t == pytest.approx(0.1, abs=0.005)
+    _, status, _ = core.update(3.0, (0.0, 0.0), (0.0, 0.0))
+    assert status[0].flags & FLAG_HOLDING
+    assert status[0].q_command < 0.5                   # it did not go on to 1.0 rad
+    core.set_joint_setpoint(3.0, (0.2, 0.0))
+    _, status, _ = core.update(3.002, (0.0, 0.0), (0.0, 0.0))
+    assert not status[0].flags & FLAG_HOLDING
 
 
-def test_decoupler_starts_where_the_arm_is():
-    core = Decoupler(P)
-    q0 = np.array([0.3, -0.2])
-    core.reset(q0, [4.0, 4.0])
-    out = core.update(0.002, q0, [4.0, 4.0])
-    load = model.gravity_torques(P, *q0)
-    for j in range(2):
-        assert_allclose(out.theta[2 * j:2 * j + 2], decouple(P, q0[j], 4.0, load[j]), atol=1e-12)
-        assert model.equilibrium(P, *out.theta[2 * j:2 * j + 2], load[j]) == \
-            pytest.approx(q0[j], abs=1e-9)
-    assert_allclose(out.theta_rate, 0.0)
+def test_config_comes_from_the_schema_and_refuses_bad_values():
+    assert DecouplerConfig.from_values({}) == DecouplerConfig()
+    config = DecouplerConfig.from_values({'trajectory.max_velocity': [1.0, 1.5]})
+    assert config.limits.velocity == (1.0, 1.5)
+    with pytest.raises(ValueError, match='damping_ratio'):
+        DecouplerConfig.from_values({'damping_ratio': -1.0})
+    with pytest.raises(ValueError, match='stiffness_policy'):
+        DecouplerConfig.from_values({'stiffness_policy': 'soft'})
+    assert {p.name for p in CONFIG_SCHEMA} >= {'damping_ratio', 'min_tension'}
 
 
-def test_decoupler_slews_position_and_stiffness():
-    cfg = DecouplerConfig(max_position_rate=1.0, max_stiffness_rate=5.0)
-    core = Decoupler(P, cfg)
-    core.reset([0.0, 0.0], [2.0, 2.0])
-    dt = 0.01
-    out = core.update(dt, [1.0, 0.0], [6.0, 2.0])
-    assert_allclose(out.q_command, [0.01, 0.0])
-    assert_allclose(out.stiffness_effective, [2.05, 2.0])
-    for _ in range(200):
-        out = core.update(dt, [1.0, 0.0], [6.0, 2.0])
-    assert_allclose(out.q_command, [1.0, 0.0])
-    assert out.stiffness_effective[0] == pytest.approx(6.0)
-    # The motor-angle rate is the derivative of the slewed commands: zero once settled.
-    assert_allclose(out.theta_rate, 0.0, atol=1e-9)
-
-
-def test_decoupler_raises_infeasible_stiffness_and_flags_it():
-    core = Decoupler(P)
-    core.reset([1.0, 0.0], [1.0, 5.0])
-    out = core.update(0.002, [1.0, 0.0], [1.0, 5.0])
-    lo = feasible_stiffness(P, model.gravity_torques(P, 1.0, 0.0)[0])[0]
-    assert out.stiffness_effective[0] == pytest.approx(lo)
-    assert out.flags[0] & FLAG_STIFFNESS_ADJUSTED and not out.flags[0] & FLAG_INFEASIBLE
-    assert out.flags[1] == 0
-
-
-def test_gravity_compensation_off_uses_no_load():
-    core = Decoupler(P, DecouplerConfig(gravity_compensation=False))
-    core.reset([1.0, 0.5], [5.0, 5.0])
-    out = core.update(0.002, [1.0, 0.5], [5.0, 5.0])
-    assert_allclose(out.load_torque, 0.0)
-    assert model.equilibrium_offset(P, out.theta[0], out.theta[1]) == pytest.approx(1.0)
-
-
-def test_motor_load_torque_is_the_spring_load_at_equilibrium():
-    core = Decoupler(P)
-    core.reset([0.8, 0.3], [6.0, 3.0])
-    out = core.update(0.002, [0.8, 0.3], [6.0, 3.0])
-    q = out.q_command
-    for j in range(2):
-        expected = model.motor_load_torques(P, q[j], out.theta[2 * j], out.theta[2 * j + 1])
-        assert_allclose(out.motor_load_torque[2 * j:2 * j + 2], expected, rtol=1e-12)
-
-
-def test_position_correction_integrates_the_error_and_is_clamped():
-    cfg = DecouplerConfig(position_correction_gain=2.0, position_correction_limit=0.05)
-    core = Decoupler(P, cfg)
-    core.reset([0.5, 0.0], [5.0, 5.0])
-    core.update(0.01, [0.5, 0.0], [5.0, 5.0], q_measured=[0.49, 0.0])
-    assert_allclose(core.correction, [2.0 * 0.01 * 0.01, 0.0])
-    for _ in range(1000):
-        core.update(0.01, [0.5, 0.0], [5.0, 5.0], q_measured=[0.4, 0.0])
-    assert_allclose(core.correction, [0.05, 0.0])
-
-
-def test_mass_matrix_matches_the_two_link_formula():
-    m = model.mass_matrix(P, 0.0)
-    u, f = P.upper_arm, P.forearm
-    m22 = f.inertia + f.mass * f.com ** 2
-    assert m[1, 1] == pytest.approx(m22)
-    assert m[0, 1] == pytest.approx(m22 + f.mass * u.length * f.com)
-    assert m[0, 0] == pytest.approx(u.inertia + u.mass * u.com ** 2 + f.inertia
-                                    + f.mass * (u.length + f.com) ** 2)
-    assert_allclose(model.mass_matrix(P, 0.7), model.mass_matrix(P, 0.7).T)
-
-
-@pytest.mark.parametrize('zeta', [0.3, 0.5, 1.0])
-def test_damping_shift_adds_the_damping_for_the_target_ratio(zeta):
-    core = Decoupler(P, DecouplerConfig(damping_ratio=zeta))
-    k = np.array([6.0, 4.0])
-    q, dq = np.array([0.5, 0.3]), np.array([0.8, -0.4])
-    shift = core.damping_shift(k, q, dq)
-    inertia = np.diag(model.mass_matrix(P, 0.3))
-    added = 2 * zeta * np.sqrt(k * inertia) - np.array([0.04, 0.04])
-    # Spring torque change K * shift is the added viscous torque -D_add * dq.
-    assert_allclose(k * shift, -added * dq, rtol=1e-12)
-
-
-def test_damping_off_or_without_velocity_shifts_nothing():
-    assert_allclose(Decoupler(P, DecouplerConfig(damping_ratio=0.0)).damping_shift(
-        np.array([5.0, 5.0]), [0.1, 0.1], [1.0, 1.0]), 0.0)
-    assert_allclose(Decoupler(P).damping_shift(np.array([5.0, 5.0]), [0.1, 0.1], None), 0.0)
-
-
-def test_theta_rate_is_differenced_over_at_least_a_millisecond():
-    """An update right after another (dt = 20 us) must not blow up theta_dot_d."""
-    core = Decoupler(P, DecouplerConfig(damping_ratio=0.5))
-    core.reset([0.4, 0.2], [5.0, 5.0])
-    before = core.update(0.002, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.0, 0.0])
-    out = core.update(2e-5, [0.4, 0.2], [5.0, 5.0], [0.4, 0.2], [0.01, 0.0])
-    step = np.subtract(out.theta, before.theta)
-    assert_allclose(out.theta_rate, step / 1e-3, rtol=1e-12)
-    # 50x less than differencing over the 20 us itself would give
-    assert np.max(np.abs(out.theta_rate)) <= np.max(np.abs(step)) / 2e-5 / 50 * (1 + 1e-12)
+def test_gravity_compensation_off_holds_no_gravity_load():
+    core = started(config=replace(DecouplerConfig(), gravity_compensation=False,
+                                  inertia_feedforward=False, load_integral_time=0.0))
+    core.set_stiffness(0.0, (6.0, 6.0))
+    core.set_joint_setpoint(0.0, (0.5, 0.0))
+    (targets, _, _), _ = settle(core)
+    assert _equilibrium_of(targets, 0) == pytest.approx(0.5, abs=1e-6)

@@ -1,14 +1,17 @@
 """Pins the decoupler node over real rclpy, in-process.
 
 It waits for measured state and then holds it; a stiffness set through the
-parameter service changes the published motor angles exactly as eq. 15
-predicts; out-of-range (and, with policy 'reject', infeasible) stiffness is
-refused with a reason and nothing changes; NaN, wrong lengths and unknown
-names are refused and the node keeps publishing; the command timeout holds;
-the installed params file loads through rcl.
+parameter service changes the published motor angles as eq. 15 predicts once
+the reference is there; out-of-range (and, with policy 'reject', infeasible)
+stiffness is refused with a reason and nothing changes; NaN, wrong lengths,
+unknown names, setpoints beyond the joint limits (1e9 rad included) and absurd
+velocities are refused and the node keeps publishing; a setpoint moves the
+reference within the trajectory limits; the setpoint timeout holds; the
+installed params file loads through rcl.
 """
 
 import math
+import time
 
 import numpy as np
 from numpy.testing import assert_allclose
@@ -17,16 +20,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from vsa_arm_control import config, model
-from vsa_arm_control.decoupler import Decoupler, FLAG_HOLDING, FLAG_STIFFNESS_ADJUSTED, \
-    decouple
-from vsa_arm_control.decoupler_node import DecouplerNode, STATUS_FIELDS
+from vsa_arm_control.decoupler import FLAG_HOLDING, FLAG_STIFFNESS_ADJUSTED, STATUS_FIELDS
+from vsa_arm_control.decoupler_node import DecouplerNode
+from vsa_arm_control.equilibrium import decouple, stiffness_of_motors
 from vsa_arm_control.model import ArmParams, MOTORS
 from vsa_arm_control.ros_common import joint_state
 from vsa_arm_control.testing import RosHarness
 
 P = ArmParams()
 NODE = '/vsa_arm/decoupler'
-FAST = {'max_stiffness_rate': 1000.0, 'max_position_rate': 100.0}
+# A held arm (joint_states do not follow): no integral, fast stiffness changes.
+FAST = {'trajectory.max_stiffness_rate': [1000.0, 1000.0],
+        'trajectory.max_stiffness_acceleration': [1.0e4, 1.0e4],
+        'trajectory.max_stiffness_jerk': [1.0e6, 1.0e6],
+        'load_integral_time': 0.0}
 
 
 class Bench:
@@ -39,7 +46,7 @@ class Bench:
                             parameter_overrides=overrides or [])
         self.probe = ros.probe()
         self.motor = self.probe.listen('motor_setpoint', JointState)
-        self.status = self.probe.listen('decoupler/status', Float64MultiArray)
+        self.status = self.probe.listen('decoupler/status', Float64MultiArray, depth=1000)
         self.setpoint = self.probe.publisher('joint_setpoint', JointState)
         self.stiffness = self.probe.publisher('stiffness_setpoint', Float64MultiArray)
         self.js = self.probe.publisher('joint_states', JointState)
@@ -52,7 +59,9 @@ class Bench:
             self.publish_state()
             assert ros.spin_until(lambda: self.motor, timeout=10.0)
 
-    def publish_state(self):
+    def publish_state(self, q=None):
+        if q is not None:
+            self.q = np.array(q)
         self.js.publish(joint_state(['shoulder', 'elbow'], self.q, [0.0, 0.0], [0.0, 0.0]))
         self.ms.publish(joint_state(MOTORS, self.theta, [0.0] * 4, [0.0] * 4))
 
@@ -62,7 +71,7 @@ class Bench:
         return dict(zip(STATUS_FIELDS, msg.data[joint_index * n:(joint_index + 1) * n]))
 
     def settle(self, predicate, timeout=10.0):
-        """Spin until predicate(latest motor_setpoint, status) holds on a fresh message."""
+        """Spin until predicate(latest motor_setpoint, bench) holds on a fresh message."""
         def check():
             if not self.status or not self.motor:
                 return False
@@ -76,7 +85,7 @@ def expected_theta(q, stiffness):
     return np.concatenate([decouple(P, q[j], stiffness[j], load[j]) for j in range(2)])
 
 
-def close_to(theta_expected, tol=1e-9):
+def close_to(theta_expected, tol=1e-7):
     return lambda msg, _: np.allclose(msg.position, theta_expected, atol=tol, rtol=0.0)
 
 
@@ -86,35 +95,34 @@ def overrides(values):
 
 
 def test_waits_for_state_then_holds_it(ros):
-    bench = Bench(ros, publish_state=False)
+    bench = Bench(ros, publish_state=False, overrides=overrides({'load_integral_time': 0.0}))
     ros.spin_for(0.3)
     assert bench.motor == []            # nothing measured yet: nothing published
     bench.publish_state()
     assert ros.spin_until(lambda: bench.motor, timeout=10.0)
     first = bench.motor[0]
     assert list(first.name) == list(MOTORS)
-    # The first command is the pure core's first step from the measured state:
-    # the measured q at the measured stiffness (eq. 12 of the motor angles).
-    core = Decoupler(P)
-    k_meas = model.stiffness_from_sum(P, 1.0)
-    core.reset(bench.q, [k_meas, k_meas])
-    out = core.update(1.0 / 500.0, bench.q, [5.0, 5.0])
-    assert_allclose(first.position, out.theta, atol=1e-12)
-    assert_allclose(first.effort, out.motor_load_torque, atol=1e-12)
+    # It holds the measured q (its equilibrium under gravity is q, eq. 14) at about the
+    # stiffness the motors give (eq. 12; raised at the stiffness rate if infeasible).
+    load = model.gravity_torques(P, *bench.q)
     for j in range(2):
-        th = first.position[2 * j:2 * j + 2]
-        load = model.gravity_torques(P, *bench.q)[j]
-        assert model.equilibrium(P, th[0], th[1], load) == pytest.approx(bench.q[j], abs=1e-9)
+        th1, th2 = first.position[2 * j:2 * j + 2]
+        assert model.equilibrium(P, th1, th2, load[j]) == pytest.approx(bench.q[j], abs=1e-6)
+        k = model.stiffness_from_sum(P, th1 + th2)
+        k_meas = stiffness_of_motors(P, *bench.theta[2 * j:2 * j + 2])
+        assert k_meas - 1e-9 <= k <= 5.0 + 1e-9          # on its way to K_d = 5
+    # ... with the spring load as feed-forward torque, and no motion.
+    assert all(e > 0.0 for e in first.effort)
+    assert_allclose(first.velocity, 0.0, atol=1e-6)
 
 
 def test_stiffness_parameter_changes_theta_as_eq15_predicts(ros):
     bench = Bench(ros, overrides=overrides(FAST))
-    bench.settle(close_to(expected_theta(bench.q, [5.0, 5.0])))
-    results = ros.set_parameters(NODE, {'shoulder.stiffness': 7.5})
-    assert results[0].successful, results[0].reason
+    results = ros.set_parameters(NODE, {'shoulder.stiffness': 7.5, 'elbow.stiffness': 5.0})
+    assert all(r.successful for r in results), [r.reason for r in results]
     msg = bench.settle(close_to(expected_theta(bench.q, [7.5, 5.0])))
     assert model.stiffness_from_sum(P, msg.position[0] + msg.position[1]) == \
-        pytest.approx(7.5, abs=1e-9)
+        pytest.approx(7.5, abs=1e-6)
     assert ros.get_parameters(NODE, ['shoulder.stiffness'])['shoulder.stiffness'] == 7.5
 
 
@@ -124,7 +132,7 @@ def test_out_of_range_stiffness_is_refused_and_nothing_changes(ros, value):
     settled = bench.settle(close_to(expected_theta(bench.q, [5.0, 5.0])))
     result = ros.set_parameters(NODE, {'shoulder.stiffness': value})[0]
     assert not result.successful
-    # rclpy's descriptor range check or our validate(): either names the field and range.
+    # rclpy's descriptor range check or the schema: either names the field and range.
     assert 'shoulder.stiffness' in result.reason and 'range' in result.reason
     assert ros.get_parameters(NODE, ['shoulder.stiffness'])['shoulder.stiffness'] == 5.0
     ros.spin_for(0.2)
@@ -132,7 +140,8 @@ def test_out_of_range_stiffness_is_refused_and_nothing_changes(ros, value):
 
 
 def test_reject_policy_refuses_infeasible_stiffness_with_the_interval(ros):
-    Bench(ros, q=(1.0, 0.0), overrides=overrides({**FAST, 'stiffness_policy': 'reject'}))
+    bench = Bench(ros, q=(1.0, 0.0), overrides=overrides({**FAST, 'stiffness_policy': 'reject'}))
+    bench.settle(lambda _m, b: True)
     result = ros.set_parameters(NODE, {'shoulder.stiffness': 2.0})[0]
     assert not result.successful
     assert 'infeasible' in result.reason and 'feasible [' in result.reason
@@ -141,18 +150,16 @@ def test_reject_policy_refuses_infeasible_stiffness_with_the_interval(ros):
 def test_nearest_policy_raises_stiffness_and_reports_it(ros):
     bench = Bench(ros, q=(1.0, 0.0), overrides=overrides(FAST))
     assert ros.set_parameters(NODE, {'shoulder.stiffness': 2.0})[0].successful
-    lo = None
 
     def raised(_msg, b):
-        nonlocal lo
         row = b.status_row(0)
-        lo = row['stiffness_min']
         return row['stiffness_requested'] == 2.0 and \
             int(row['flags']) & FLAG_STIFFNESS_ADJUSTED and \
-            row['stiffness_effective'] == pytest.approx(row['stiffness_min'])
-    msg = bench.settle(raised)
-    assert lo > 3.3
-    assert_allclose(msg.position, expected_theta(bench.q, [lo, 5.0]), atol=1e-9)
+            row['stiffness_effective'] == pytest.approx(row['stiffness_min'], rel=1e-3)
+    bench.settle(raised)
+    row = bench.status_row(0)
+    assert row['stiffness_min'] > 3.3
+    assert row['tension_margin'] >= -1e-6     # both tendons keep the minimum tension
 
 
 def test_stiffness_setpoint_topic_sets_the_parameters_nan_keeps(ros):
@@ -167,74 +174,77 @@ def test_stiffness_setpoint_topic_sets_the_parameters_nan_keeps(ros):
         {'shoulder.stiffness': 5.0, 'elbow.stiffness': 3.0}
 
 
+def _with_velocity(names, position, velocity):
+    msg = joint_state(names, position)
+    msg.velocity = [float(v) for v in velocity]
+    return msg
+
+
 @pytest.mark.parametrize('bad', [
     joint_state(['shoulder'], [math.nan]),
     joint_state(['shoulder', 'elbow'], [0.1]),
     joint_state(['wrist'], [0.1]),
     joint_state(['shoulder', 'shoulder'], [0.1, 0.2]),
     joint_state([], []),
+    joint_state(['shoulder'], [1e9]),
+    joint_state(['elbow'], [2.5]),
+    _with_velocity(['shoulder'], [0.4], [1e3]),
 ])
 def test_bad_joint_setpoints_are_refused_and_the_node_keeps_running(ros, bad):
-    bench = Bench(ros, overrides=overrides(FAST))
+    bench = Bench(ros, overrides=overrides({**FAST, 'damping_ratio': 0.0}))
     settled = bench.settle(close_to(expected_theta(bench.q, [5.0, 5.0])))
     bench.setpoint.publish(bad)
     count = len(bench.motor)
     assert ros.spin_until(lambda: len(bench.motor) > count + 20)
     assert_allclose(bench.motor[-1].position, settled.position, atol=1e-12)
-    # A good setpoint afterwards is followed.
+    # A good setpoint afterwards is followed (the held arm follows the reference).
     bench.setpoint.publish(joint_state(['elbow'], [0.25]))
+    bench.publish_state((bench.q[0], 0.25))
     bench.settle(close_to(expected_theta([bench.q[0], 0.25], [5.0, 5.0])))
 
 
-def test_joint_setpoint_moves_the_equilibrium_with_the_slew_limit(ros):
-    bench = Bench(ros, overrides=overrides({'max_stiffness_rate': 1000.0,
-                                            'max_position_rate': 0.5}))
+def test_joint_setpoint_moves_the_reference_within_the_trajectory_limits(ros):
+    bench = Bench(ros, overrides=overrides({**FAST, 'damping_ratio': 0.0,
+                                            'trajectory.max_velocity': [0.5, 3.0]}))
+    bench.settle(lambda _m, b: True)
     bench.setpoint.publish(joint_state(['shoulder'], [0.6]))
-    bench.settle(close_to(expected_theta([0.6, bench.q[1]], [5.0, 5.0])))
-    count = len(bench.motor)
-    assert ros.spin_until(lambda: len(bench.motor) > count + 2 and len(bench.status) > count + 2)
+    start = time.monotonic()
+
+    def there(_m, b):
+        return b.status_row(0)['q_command'] == pytest.approx(0.6, abs=1e-9)
+    bench.settle(there)
+    # 0.3 rad at <= 0.5 rad/s takes >= 0.6 s (a loaded machine only makes it later)
+    assert time.monotonic() - start >= 0.6
     q_cmd = np.array([m.data[0] for m in bench.status])
-    # Never faster than max_position_rate * dt (500 Hz).
-    assert np.max(np.abs(np.diff(q_cmd))) <= 0.5 / 500.0 + 1e-12
-    assert q_cmd[-1] == pytest.approx(0.6)
-    # theta_dot_d: zero once there; while moving, the derivative of the published
-    # theta_d, i.e. eq. 15 differentiated: (RJ/Rs)(1 + G1'(q)/K) q_dot with
-    # q_dot = 0.5 rad/s and 0 < G1' < 1.66 N m/rad on this path.
-    assert bench.motor[-1].velocity[0] == pytest.approx(0.0, abs=1e-9)
-    # Full slew steps only: the first and last steps are partial (a setpoint
-    # lands anywhere within a period, and its update advances by the time
-    # elapsed), so a full step is one between two moving neighbours.
-    moving = [(a, b) for a, b, c in zip(bench.motor, bench.motor[1:], bench.motor[2:])
-              if a.velocity[0] > 0.9 and b.velocity[0] > 0.9 and c.velocity[0] > 0.9]
-    assert len(moving) > 100
-    for a, b in moving:
-        assert b.velocity[0] == pytest.approx((b.position[0] - a.position[0]) * 500.0, rel=1e-9)
-        assert 1.0 < b.velocity[0] < 1.0 * (1 + 1.66 / 5.0)
+    assert np.all(np.diff(q_cmd) >= -1e-12)                    # no jump back, no overshoot
+    ros.spin_for(1.0)          # a stiffness raised on the way is given back slowly
+    assert bench.motor[-1].velocity[0] == pytest.approx(0.0, abs=1e-6)   # at rest there
 
 
-def test_command_timeout_holds_the_commanded_position(ros):
-    bench = Bench(ros, overrides=overrides({'max_stiffness_rate': 1000.0,
-                                            'max_position_rate': 0.2,
-                                            'command_timeout': 0.2}))
+def test_setpoint_timeout_holds_the_reference(ros):
+    bench = Bench(ros, overrides=overrides({**FAST, 'damping_ratio': 0.0,
+                                            'trajectory.max_velocity': [0.2, 3.0],
+                                            'setpoint_timeout': 0.2}))
     bench.setpoint.publish(joint_state(['shoulder'], [1.5]))
 
     def holding(_msg, b):
         return int(b.status_row(0)['flags']) & FLAG_HOLDING
     bench.settle(holding)
+    ros.spin_for(0.8)                                   # the hold brakes to rest
     held = bench.status_row(0)['q_command']
     ros.spin_for(0.3)
-    assert bench.status_row(0)['q_command'] == pytest.approx(held, abs=1e-12)
-    assert held < 1.0     # stopped on the way, did not jump to the target
+    assert bench.status_row(0)['q_command'] == pytest.approx(held, abs=1e-9)
+    assert held < 1.0     # stopped on the way, did not go on to the target
 
 
 def test_installed_params_file_loads_through_rcl():
     path = str(config.find_params_file())
     with RosHarness(args=['--ros-args', '--params-file', path]) as ros:
         node = ros.add(DecouplerNode, namespace='/vsa_arm')
-        assert node.get_parameter('rate').value == 500.0
+        assert node.get_parameter('update_rate').value == 500.0
         assert node.get_parameter('model.spring.a').value == 48040.0
         assert node.get_parameter('shoulder.stiffness').value == 5.0
-        assert node.model == ArmParams()
+        assert node.core.params == ArmParams()
 
 
 def test_read_only_joints_cannot_change(ros):

@@ -41,7 +41,8 @@ def test_suite_in_process_reaches_position_and_stiffness():
 
 def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
     rate_k = 4.0                          # N m/rad/s: 5 -> 9 takes 1 s of slew
-    overrides = {'decoupler': {'max_position_rate': 1.0, 'max_stiffness_rate': rate_k}}
+    overrides = {'decoupler': {'trajectory.max_velocity': [1.0, 3.0],
+                               'trajectory.max_stiffness_rate': [rate_k, rate_k]}}
     n = len(STATUS_FIELDS)
     with SuiteHarness(overrides=overrides) as arm:
         assert arm.spin_until(arm.positions, timeout=20.0)

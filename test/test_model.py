@@ -195,3 +195,18 @@ def test_config_is_found_where_the_install_put_it():
         assert path == Path(sys.prefix) / 'share' / 'vsa_arm' / 'config' / 'vsa_arm.yaml'
     else:           # a source checkout / editable install
         assert path.parent.parent == Path(vsa_arm_control.__file__).resolve().parents[1]
+
+
+def test_inverse_dynamics_matches_the_plant_equations():
+    """tau from inverse_dynamics, applied as spring torque, gives back q_ddot in the plant's
+    own rigid-body equations (vsa_arm_sim.plant, an independent implementation)."""
+    from vsa_arm_sim.plant import ArmPlant
+    plant = ArmPlant(P)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q, dq, ddq = rng.uniform(-1.5, 1.5, 2), rng.uniform(-3, 3, 2), rng.uniform(-20, 20, 2)
+        tau = model.inverse_dynamics(P, q, dq, ddq)
+        # motors at rest; supply tau as an external torque with slack springs (no spring torque)
+        x = (*q, *dq, -10.0, -10.0, -10.0, -10.0, 0.0, 0.0, 0.0, 0.0)
+        acc = plant.accelerations(*x, 0.0, 0.0, 0.0, 0.0, tau[0], tau[1])
+        assert_allclose(acc[:2], ddq, rtol=1e-9, atol=1e-9)

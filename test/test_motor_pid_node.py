@@ -1,14 +1,15 @@
 """The motor_pid node in-process with real rclpy (vsa_arm_control.motor_pid_node).
 
 Pins: each motor_command equals what the pure PID predicts from the same
-setpoint/state samples (dt from the motor_states stamps), and ~/pid_state
-carries its terms in PID_STATE_FIELDS order; gains changed through the
-parameter service take effect mid-run; a bad gain set is rejected with a
-reason and nothing changes (also atomically, as a whole); zero torque before
-the first setpoint; stale motor state -> zero torque and integrator reset;
-stale setpoint -> hold the last setpoint without velocity feed-forward; bad
-input is rejected and the last good input stays; the timer trigger; the
-setpoint is polled: the state that follows a new setpoint takes it.
+setpoint/state samples (dt from the motor_states stamps, the setpoint's effort
+as feed-forward torque), and ~/pid_state carries its terms in PID_STATE_FIELDS
+order; gains changed through the parameter service take effect mid-run; a bad
+gain set is rejected with a reason and nothing changes (also atomically, as a
+whole); zero torque before the first setpoint; stale motor state -> no more
+commands, then a bumpless restart (integral kept); stale setpoint -> hold the
+last setpoint without velocity feed-forward; bad input is rejected and the
+last good input stays; the setpoint is polled: the state that follows a new
+setpoint takes it. The rules themselves: test_motor_control.py.
 
 Lockstep, no timing assertions: each state carries a unique stamp and the
 test waits for the command stamped with it.
@@ -40,7 +41,8 @@ class Rig:
     """A motor_pid node, a probe and lockstep helpers."""
 
     def __init__(self, ros, **parameters):
-        overrides = {'motor': MOTOR, 'state_timeout': 30.0, 'setpoint_timeout': 30.0}
+        overrides = {'motor': MOTOR, 'motor_state_timeout': 30.0,
+                     'motor_setpoint_timeout': 30.0}
         overrides.update(parameters)
         self.ros = ros
         self.node = ros.add(MotorPidNode, node_name=f'{MOTOR}_pid', namespace='/vsa_arm',
@@ -58,12 +60,14 @@ class Rig:
         assert ros.spin_until(lambda: self.node.pid_state_listeners.count > 0)
         self.k = 0
 
-    def send_setpoint(self, position, velocity=0.0, motors=MOTORS):
+    def send_setpoint(self, position, velocity=0.0, effort=0.0, motors=MOTORS):
         """Publish θ_d (own motor = position, others 0) and wait until the node has it."""
         values = [position if m == MOTOR else 0.0 for m in motors]
         speeds = [velocity if m == MOTOR else 0.0 for m in motors]
-        self.setpoint_pub.publish(joint_state(motors, values, speeds))
-        assert self.ros.spin_until(lambda: self.node.setpoint == (position, velocity))
+        efforts = [effort if m == MOTOR else 0.0 for m in motors]
+        self.setpoint_pub.publish(joint_state(motors, values, speeds, efforts))
+        assert self.ros.spin_until(
+            lambda: self.node.control.setpoint_value == (position, velocity, effort))
 
     def stamp(self, k):
         sec, nanosec = divmod(T0_NS + k * DT_NS, 1_000_000_000)
@@ -152,7 +156,7 @@ def test_bad_gains_are_rejected_and_nothing_changes(ros, changes, reason):
     assert not results[0].successful
     assert reason in results[0].reason, results[0].reason
     assert ros.get_parameters(NODE, names) == before
-    assert rig.node.pid.gains == Gains()
+    assert rig.node.control.pid.gains == Gains()
     rig.send_setpoint(0.1)
     assert_allclose(rig.send_state(0.0, 0.0), Pid(Gains()).update(0.1, 0.0, 1e-3, 0.0, 0.0),
                     rtol=1e-12)
@@ -164,7 +168,7 @@ def test_atomic_gain_set_is_validated_as_a_whole(ros):
              'gains.tracking_time_constant']
     ok = _set_atomically(ros, {'gains.u_clamp_max': 4.0, 'gains.u_clamp_min': -2.0})
     assert ok.successful, ok.reason
-    assert rig.node.pid.gains.u_clamp_max == 4.0 and rig.node.pid.gains.u_clamp_min == -2.0
+    assert rig.node.control.pid.gains.u_clamp_max == 4.0 and rig.node.control.pid.gains.u_clamp_min == -2.0
     before = ros.get_parameters(NODE, names)
     # each value passes its own range; together the output clamp is empty
     bad = _set_atomically(ros, {'gains.u_clamp_max': 0.0, 'gains.u_clamp_min': 0.0})
@@ -173,7 +177,7 @@ def test_atomic_gain_set_is_validated_as_a_whole(ros):
     bad = _set_atomically(ros, {'gains.p': 10.0, 'gains.tracking_time_constant': -1.0})
     assert not bad.successful and 'tracking_time_constant' in bad.reason, bad.reason
     assert ros.get_parameters(NODE, names) == before
-    assert rig.node.pid.gains.p == Gains().p
+    assert rig.node.control.pid.gains.p == Gains().p
 
 
 def _set_atomically(ros, values):
@@ -188,25 +192,42 @@ def _set_atomically(ros, values):
     return future.result().result
 
 
-def test_stale_state_gives_zero_torque_and_resets_the_integrator(ros):
+def test_stale_state_stops_commanding_then_restarts_bumplessly(ros):
     rig = Rig(ros)                                    # state_timeout 30 s while we run
-    rig.send_setpoint(0.01)                           # p e = 1.5 N m: not saturated
+    rig.send_setpoint(0.01)                           # p e = 8 N m: saturated, no i
+    mirror = Pid(Gains())
     for _ in range(3):
-        assert rig.send_state(0.0, 0.0) > 0.0
-    assert rig.node.pid.i_term > 0.0
+        assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, 1e-3, 0.0, 0.0),
+                        rtol=1e-12)
+    i_term = rig.node.control.pid.i_term
+    assert i_term > 0.0
+    # no more states, and a short timeout: the watchdog notices, the node stops commanding
+    assert ros.set_parameters(NODE, {'motor_state_timeout': 0.05})[0].successful
+    clock = rig.node.get_clock()
+    start = clock.now()
+    assert ros.spin_until(lambda: (clock.now() - start).nanoseconds > 0.2e9)
     count = len(rig.commands)
-    # no more states, and a short timeout: the watchdog publishes zero torque
-    assert ros.set_parameters(NODE, {'state_timeout': 0.05})[0].successful
-    assert ros.spin_until(lambda: any(m.effort[0] == 0.0 for m in rig.commands[count:]))
-    assert rig.node.pid.i_term == 0.0
-    rig.wait_pid_state([0.0] * len(PID_STATE_FIELDS))
-    # fresh state again: a fresh PID (integrator empty, nominal first dt)
-    expected = Pid(Gains()).update(0.01, 0.0, 1e-3, 0.0, 0.0)
-    assert_allclose(rig.send_state(0.0, 0.0), expected, rtol=1e-12)
+    ros.spin_for(0.2)
+    assert len(rig.commands) == count                 # blind: nothing is commanded
+    assert rig.node.control.pid.i_term == i_term      # the integral is kept
+    # fresh state again: derivative memory and dt restart (nominal first dt)
+    mirror.reset(save_i_term=True)
+    assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, 1e-3, 0.0, 0.0),
+                    rtol=1e-12)
+
+
+def test_setpoint_effort_is_fed_forward(ros):
+    rig = Rig(ros)
+    rig.send_setpoint(0.2, 0.1, effort=1.25)
+    mirror = Pid(Gains())
+    expected = mirror.update(0.2, 0.199, 1e-3, 0.1, 0.0, 1.25)
+    assert_allclose(rig.send_state(0.199, 0.0), expected, rtol=1e-12)
+    state = dict(zip(PID_STATE_FIELDS, rig.wait_pid_state(list(mirror.terms))))
+    assert state['feedforward'] == pytest.approx(Gains().velocity_feedforward * 0.1 + 1.25)
 
 
 def test_stale_setpoint_holds_the_last_setpoint_without_feedforward(ros):
-    rig = Rig(ros, setpoint_timeout=0.05)
+    rig = Rig(ros, motor_setpoint_timeout=0.05)
     rig.send_setpoint(0.3, 2.0)
     clock = rig.node.get_clock()
     start = clock.now()
@@ -222,17 +243,17 @@ def test_a_new_setpoint_is_taken_by_the_next_state_not_only_by_the_watchdog(ros,
     # test's discovery waits) does not take it in time, so the command answering
     # the state shows the state callback took it.
     monkeypatch.setattr(motor_pid_node, 'WATCHDOG_MAX_PERIOD_S', 3600.0)
-    rig = Rig(ros, state_timeout=60.0)
+    rig = Rig(ros, motor_state_timeout=60.0)
     seen = rig.probe.listen('motor_setpoint', JointState)
     ros.wait_for_subscribers(rig.setpoint_pub, count=2)     # the node and the probe
     values = [0.3 if m == MOTOR else 0.0 for m in MOTORS]
     rig.setpoint_pub.publish(joint_state(MOTORS, values))
     # delivered to the probe: the same writer has delivered it to the node's reader
     assert ros.spin_until(lambda: len(seen) == 1)
-    assert rig.node.setpoint is None          # waiting in the reader, not taken yet
+    assert rig.node.control.setpoint_value is None    # waiting in the reader, not taken yet
     expected = Pid(Gains()).update(0.3, 0.0, 1e-3, 0.0, 0.0)
     assert_allclose(rig.send_state(0.0, 0.0), expected, rtol=1e-12)
-    assert rig.node.setpoint == (0.3, 0.0)
+    assert rig.node.control.setpoint_value == (0.3, 0.0, 0.0)
 
 
 @pytest.mark.parametrize('topic, bad', [
@@ -256,21 +277,12 @@ def test_bad_input_is_rejected_and_the_last_good_input_stays(ros, topic, bad):
         motors = bad.get('motors', MOTORS)
         rig.setpoint_pub.publish(joint_state(motors, [bad.get('position', 0.9)] * len(motors)))
     assert ros.spin_until(lambda: rig.node.rejected_counts[topic] == 1)
-    assert rig.node.setpoint == (0.2, 0.0)
+    assert rig.node.control.setpoint_value == (0.2, 0.0, 0.0)
     # the bad state produced no command; the next good one continues the same PID
     # (its dt spans the rejected sample: two steps of the stamps)
     dt = 2e-3 if topic == 'motor_states' else 1e-3
     assert_allclose(rig.send_state(0.06, 0.0), mirror.update(0.2, 0.06, dt, 0.0, 0.0),
                     rtol=1e-12)
-
-
-def test_timer_trigger_uses_the_newest_state(ros):
-    # i = 0 and a measured velocity: the output does not depend on the timer's dt
-    rig = Rig(ros, trigger='timer', **{'gains.i': 0.0})
-    rig.send_setpoint(0.2, 0.5)
-    rig.send_state(0.05, 0.1)
-    expected = Pid(gains_with(Gains(), {'i': 0.0})).update(0.2, 0.05, 1e-3, 0.5, 0.1)
-    assert_allclose(rig.wait_command(rig.stamp(rig.k)), expected, rtol=1e-12)
 
 
 def test_motor_parameter_is_read_only(ros):

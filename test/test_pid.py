@@ -183,17 +183,17 @@ def test_bad_sample_keeps_output_and_state(kwargs, field):
 
 
 @pytest.mark.parametrize('changes, field', [
-    (dict(i_clamp_min=0.5), 'i_clamp_min <= 0 <= i_clamp_max'),
-    (dict(i_clamp_max=-0.1), 'i_clamp_min <= 0 <= i_clamp_max'),
-    (dict(u_clamp_min=1.0), 'u_clamp_min <= 0 <= u_clamp_max'),
+    (dict(i_clamp_min=0.5), 'i_clamp_min: 0.5 N m outside [-1000, 0]'),
+    (dict(i_clamp_max=-0.1), 'i_clamp_max: -0.1 N m outside [0, 1000]'),
+    (dict(u_clamp_min=1.0), 'u_clamp_min: 1 N m outside [-1000, 0]'),
     (dict(u_clamp_max=0.0, u_clamp_min=0.0), 'u_clamp_min < u_clamp_max'),
-    (dict(p=-1.0), 'p: must be >= 0'),
-    (dict(d=math.nan), 'd: must be a finite number'),
-    (dict(i=math.inf), 'i: must be a finite number'),
+    (dict(p=-1.0), 'p: -1 N m/rad outside [0, 100000]'),
+    (dict(d=math.nan), 'd: must be finite'),
+    (dict(i=math.inf), 'i: must be finite'),
     (dict(derivative_filter_tau=-0.001), 'derivative_filter_tau'),
     (dict(tracking_time_constant=-1.0), 'tracking_time_constant'),
     (dict(antiwindup_strategy='bogus'), 'antiwindup_strategy: must be one of'),
-    (dict(p='1.0'), 'p: must be a finite number'),
+    (dict(p='1.0'), 'p: must be a floating-point number'),
 ])
 def test_gain_validation(changes, field):
     bad = gains_with(Gains(), changes)

@@ -1,283 +1,448 @@
-"""Position/stiffness decoupler (pure, no rclpy): (q_d, K_d, load) -> motor angles.
+"""The decoupler's behaviour (pure, no rclpy): (q_d, K_d) per joint -> motor setpoints.
 
-Eq. 15 as corrected in DESIGN.md section 2, per joint:
+Per update, at time t [s], with the measured joint angles q and rates q_dot:
 
-    th1 + th2 = (K_d - 2 b RJ^2) / (2 a Rs RJ^2)
-    th1 - th2 = (2 RJ / Rs) (q_d + T / K_d)
+1. Reference. Each accepted setpoint starts a jerk-limited, time-synchronised
+   trajectory of q and K (vsa_arm_control.trajectory) from where the
+   reference is; it gives q_r, q_r', q_r'' and K_r, K_r', K_r''.
+2. Feed-forward. The springs must supply tau_ff = M(q_r) q_r'' + c(q_r, q_r')
+   + D q_r' + G(q_r) (model.inverse_dynamics; gravity on both joints) plus
+   the integral load estimate T_i.
+3. Stiffness. The K used is K_r moved into the interval that keeps both
+   tendons at >= min_tension and below the tension the motor holds
+   (equilibrium.feasible_stiffness) under tau_ff + T_i (policy 'nearest').
+4. The impedance law. The spring torque demanded of joint j is
+       tau_s = K (q_r - q) + tau_ff + T_i - D_inj (q_dot - q_r'),
+   clipped to the window |tau_s| <= W(K) that keeps both tendons taut with
+   margin (equilibrium.torque_window). With the motors on target the link
+   error e = q - q_r then obeys M e'' + (D + D_inj) e' + K e = T_i - load:
+   the springs' stiffness K, damping ratio zeta. D_inj = 2 zeta_j sqrt(K M_jj) - D
+   with zeta_j <= damping_limit(omega_l / omega_m): the injection acts
+   through the motor loops (bandwidth omega_m), and a link mode omega_l =
+   sqrt(K / M_jj) near it can only take less (docs/control.md: the design
+   and its stability argument).
+5. Load integral: T_i' = K (q_r - q) / T_I while the window is not
+   saturated, clamped to +-load_integral_limit: an unknown constant load is
+   rejected without windup.
+6. Eq. 15 with q_d = q + tau_s / K and T = 0 gives the motor angles; their
+   rates are differenced, their accelerations follow the reference; the
+   motor feed-forward torque is Rs F_i (the spring load at the commanded
+   equilibrium) + J theta_i'' + D_m theta_i'.
 
-where T is the torque the springs must supply at q_d (gravity, from the 2-link
-model). Feasibility: at that equilibrium the tendons stretch by
-Rs (th1 + th2) / 2 +- RJ T / K_d; both must stay >= 0 (taut, inside the
-eq. 1 fit), the angle sum in [0, theta_sum_max] and the larger tension below
-spring.max_tension. Those bounds make a stiffness interval per load.
+Setpoints outside the joint limits (model.limits) are refused; with
+``setpoint_timeout`` > 0 the reference holds where it is when setpoints stop.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields, replace
 import math
+from typing import NamedTuple
 
-import numpy as np
-
-from .model import ArmParams, gravity_torques, mass_matrix, max_stretch, spring_force, \
-    stiffness_from_sum, sum_from_stiffness
+from .equilibrium import decouple, feasible_stiffness, half_stretch, max_tension, \
+    min_stretch, nearest_feasible, stiffness_of_motors, taut_window, tension_window
+from .model import ArmParams, gravity_torques, inverse_dynamics, mass_matrix, spring_force, \
+    spring_stretch
+from .parameters import Param, Schema
+from .trajectory import Limits, Reference
 
 POLICIES = ('nearest', 'reject')
-
 RATE_DT_MIN = 1e-3   # s, shortest interval theta_dot_d is differenced over
+INTEGRAL_MARGIN = 4.0      # T_I >= INTEGRAL_MARGIN M / D (Routh bound: T_I > M / D)
+INTEGRAL_RATE_BAND = 0.5   # rad/s, |q_dot - q_r'| at which the load integral stops
+INTEGRAL_SHIFT_RATE = 0.5  # rad/s, fastest equilibrium shift the load integral makes
 
 # Bits of the per-joint flags field on decoupler/status.
 FLAG_STIFFNESS_ADJUSTED = 1   # requested K was outside the feasible interval
 FLAG_INFEASIBLE = 2           # no K keeps both tendons taut under this load
-FLAG_HOLDING = 4              # command timeout: holding the commanded position
+FLAG_HOLDING = 4              # setpoint timeout: holding the commanded position
+FLAG_SATURATED = 8            # the spring torque demand hit the taut window
+STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
+                 'stiffness_min', 'stiffness_max', 'flags', 'tension_margin', 'load_estimate')
 
-
-def decouple(params: ArmParams, q_d, stiffness, load_torque=0.0):
-    """Eq. 15: motor angles (th1, th2) [rad] for joint angle q_d [rad], K [N m/rad], T [N m]."""
-    act = params.actuator
-    theta_sum = sum_from_stiffness(params, stiffness)
-    theta_diff = 2.0 * act.joint_pulley_radius / act.motor_pulley_radius * (
-        q_d + load_torque / stiffness)
-    return 0.5 * (theta_sum + theta_diff), 0.5 * (theta_sum - theta_diff)
-
-
-def taut_stiffness_min(params: ArmParams, load_torque) -> float:
-    """Smallest K [N m/rad] that keeps both tendons taut under load T.
-
-    Rs S(K)/2 >= RJ |T| / K with S from eq. 12 gives K^2 - K0 K - 4 a RJ^3 |T| >= 0,
-    K0 = 2 b RJ^2.
-    """
-    a, rj = params.spring.a, params.actuator.joint_pulley_radius
-    k0 = params.stiffness_min
-    return 0.5 * (k0 + math.sqrt(k0 * k0 + 16.0 * a * rj ** 3 * abs(load_torque)))
-
-
-def tension_stiffness_interval(params: ArmParams, load_torque):
-    """K interval [N m/rad] keeping the more loaded tendon below max_tension.
-
-    The larger stretch (K - K0)/(4 a RJ^2) + RJ |T| / K <= dl_max is a quadratic
-    in K: K^2 A - K (K0 A + dl_max) + RJ |T| <= 0 with A = 1 / (4 a RJ^2).
-    Returns (nan, nan) if no K satisfies it.
-    """
-    a, rj = params.spring.a, params.actuator.joint_pulley_radius
-    k0 = params.stiffness_min
-    big_a = 1.0 / (4.0 * a * rj * rj)
-    big_b = k0 * big_a + max_stretch(params.spring)
-    big_c = rj * abs(load_torque)
-    disc = big_b * big_b - 4.0 * big_a * big_c
-    if disc < 0.0:
-        return math.nan, math.nan
-    root = math.sqrt(disc)
-    return (big_b - root) / (2.0 * big_a), (big_b + root) / (2.0 * big_a)
-
-
-def feasible_stiffness(params: ArmParams, load_torque):
-    """(K_min, K_max) [N m/rad] feasible under load T; K_min > K_max if none is."""
-    t_lo, t_hi = tension_stiffness_interval(params, load_torque)
-    k_lo = taut_stiffness_min(params, load_torque)
-    k_hi = params.stiffness_max
-    if math.isnan(t_lo):
-        return k_lo, -math.inf
-    return max(k_lo, t_lo), min(k_hi, t_hi)
-
-
-def nearest_feasible(stiffness, interval):
-    """The policy 'nearest': K clipped into the interval; the stiffest bound if empty."""
-    lo, hi = interval
-    if lo > hi:
-        return hi if math.isfinite(hi) else lo
-    return min(max(stiffness, lo), hi)
-
-
-def stiffness_rejection(params: ArmParams, stiffness, load_torque=None):
-    """Reason a stiffness request is refused, or None if it is acceptable.
-
-    Always checks the model's absolute range [K(0), K(theta_sum_max)]; with a
-    load, checks the feasible interval for it too (policy 'reject').
-    """
-    if not isinstance(stiffness, (int, float)) or not math.isfinite(stiffness):
-        return f'stiffness must be a finite number, got {stiffness!r}'
-    k_min, k_max = params.stiffness_min, params.stiffness_max
-    if not k_min <= stiffness <= k_max:
-        return (f'stiffness {stiffness:g} N m/rad outside the model range '
-                f'[{k_min:.4g}, {k_max:.4g}] N m/rad')
-    if load_torque is not None:
-        lo, hi = feasible_stiffness(params, load_torque)
-        if not lo <= stiffness <= hi:
-            return (f'stiffness {stiffness:g} N m/rad infeasible under the load torque '
-                    f'{load_torque:.4g} N m: feasible [{lo:.4g}, {hi:.4g}] N m/rad')
-    return None
-
-
-def _slew_scalar(current, target, step):
-    return current + min(max(target - current, -step), step)
-
-
-def slew(current, target, max_rate, dt):
-    """Move ``current`` toward ``target`` by at most max_rate * dt (elementwise)."""
-    step = max_rate * dt
-    return np.array([_slew_scalar(c, t, step)
-                     for c, t in zip(np.atleast_1d(current), np.atleast_1d(target))])
+_LIMITS = Limits()
+CONFIG_SCHEMA = Schema([
+    Param('gravity_compensation', True, 'feed the 2-link gravity torque forward (eq. 15 load)'),
+    Param('inertia_feedforward', True,
+          'feed the reference acceleration forward through M(q) and the Coriolis terms'),
+    Param('stiffness_policy', 'nearest',
+          'a K_d the present load makes infeasible: nearest (moved into the feasible '
+          'interval, reported) or reject (the parameter set is refused)', choices=POLICIES),
+    Param('damping_ratio', 0.7, 'joint damping ratio the impedance law aims for', low=0.0,
+          high=1.5),
+    Param('motor_bandwidth', 110.0, 'bandwidth of the motor position loops the damping '
+          'injection acts through (bounds the damping of a link mode near it)', 'rad/s',
+          low=1.0, high=5000.0),
+    Param('load_integral_time', 0.25, 'integral time T_I of the load estimate; 0 = off', 's',
+          low=0.0, high=100.0),
+    Param('load_integral_limit', 3.0, 'clamp of the integral load estimate', 'N m',
+          low=0.0, high=50.0),
+    Param('min_tension', 3.0, 'tension each tendon keeps at the commanded equilibrium', 'N',
+          low=0.0, high=200.0),
+    Param('stiffness_relax_rate', 0.5, 'rate at which a stiffness raised above K_d for the '
+          'load is given back once no longer needed', 'N m/rad/s', low=0.001, high=1000.0),
+    Param('feedforward_filter_time', 0.02, 'low-pass time constant of the inertial '
+          'feed-forward torque (the motors need not chase jerk steps)', 's', low=0.0,
+          high=1.0),
+    Param('deflection_budget', 0.1, 'largest spring deflection M a / K the reference '
+          'acceleration may ask (lowers the acceleration limit of a soft joint)', 'rad',
+          low=0.001, high=1.0),
+    Param('jerk_time', 0.1, 'the reference jerk is limited to deflection_budget K / '
+          '(M jerk_time): how fast the feed-forward deflection may build', 's',
+          low=0.001, high=10.0),
+    Param('torque_margin', 0.3, 'spring torque kept free for feedback when choosing the '
+          'feasible stiffness', 'N m', low=0.0, high=20.0),
+    Param('motor_torque_reserve', 0.3, 'fraction of the motor torque limit kept for motion '
+          '(the rest may hold spring tension)', low=0.0, high=0.9),
+    Param('trajectory.max_velocity', list(_LIMITS.velocity), 'joint velocity limits',
+          'rad/s', low=0.01, high=20.0, length=2),
+    Param('trajectory.max_acceleration', list(_LIMITS.acceleration),
+          'joint acceleration limits', 'rad/s^2', low=0.1, high=500.0, length=2),
+    Param('trajectory.max_jerk', list(_LIMITS.jerk), 'joint jerk limits', 'rad/s^3',
+          low=1.0, high=1.0e5, length=2),
+    Param('trajectory.max_stiffness_rate', list(_LIMITS.stiffness_rate),
+          'stiffness rate limits', 'N m/rad/s', low=0.01, high=1000.0, length=2),
+    Param('trajectory.max_stiffness_acceleration', list(_LIMITS.stiffness_acceleration),
+          'stiffness acceleration limits', 'N m/rad/s^2', low=0.1, high=1.0e4, length=2),
+    Param('trajectory.max_stiffness_jerk', list(_LIMITS.stiffness_jerk),
+          'stiffness jerk limits', 'N m/rad/s^3', low=1.0, high=1.0e6, length=2),
+    Param('setpoint_timeout', 0.0, 'time without a joint_setpoint before the reference holds '
+          'where it is; 0 = setpoints latch', 's', low=0.0, high=3600.0),
+])
 
 
 @dataclass(frozen=True)
 class DecouplerConfig:
-    """Runtime settings of the decoupler (all changeable as ROS parameters)."""
+    """Settings of the decoupler, one field per CONFIG_SCHEMA parameter (SI)."""
 
     gravity_compensation: bool = True
+    inertia_feedforward: bool = True
     stiffness_policy: str = 'nearest'
-    max_position_rate: float = 2.0          # rad/s, slew limit on q_d
-    max_stiffness_rate: float = 10.0        # N m/rad/s, slew limit on K_d
-    position_correction_gain: float = 0.0   # 1/s, outer integral on q error (0 = off)
-    position_correction_limit: float = 0.2  # rad, clamp of that correction
-    damping_ratio: float = 0.3              # target joint damping ratio (0 = passive only)
+    damping_ratio: float = 0.7
+    motor_bandwidth: float = 110.0         # rad/s
+    load_integral_time: float = 0.25       # s, 0 = off
+    load_integral_limit: float = 3.0       # N m
+    min_tension: float = 3.0               # N
+    torque_margin: float = 0.3             # N m
+    feedforward_filter_time: float = 0.02  # s
+    stiffness_relax_rate: float = 0.5      # N m/rad/s
+    deflection_budget: float = 0.1         # rad
+    jerk_time: float = 0.1                 # s
+    motor_torque_reserve: float = 0.3      # fraction of the motor torque limit
+    limits: Limits = field(default_factory=Limits)
+    setpoint_timeout: float = 0.0          # s, 0 = latch
 
-    def validate(self) -> list:
-        """Problems as 'field: reason' strings (empty when valid)."""
-        errors = []
-        if self.stiffness_policy not in POLICIES:
-            errors.append(f'stiffness_policy: must be one of {POLICIES}, '
-                          f'got {self.stiffness_policy!r}')
-        for name in ('max_position_rate', 'max_stiffness_rate'):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                errors.append(f'{name}: must be a finite number > 0, got {v}')
-        for name in ('position_correction_gain', 'position_correction_limit', 'damping_ratio'):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                errors.append(f'{name}: must be a finite number >= 0, got {v}')
-        return errors
+    @classmethod
+    def from_values(cls, values: dict) -> 'DecouplerConfig':
+        """From {parameter name: value} of CONFIG_SCHEMA (missing names: defaults)."""
+        v = {**CONFIG_SCHEMA.defaults(), **values}
+        problems = CONFIG_SCHEMA.validate(v)
+        if problems:
+            raise ValueError('; '.join(problems))
+        t = 'trajectory.max_'
+        limits = Limits(*(tuple(v[t + name]) for name in (
+            'velocity', 'acceleration', 'jerk', 'stiffness_rate', 'stiffness_acceleration',
+            'stiffness_jerk')))
+        plain = {f.name: v[f.name] for f in fields(cls) if f.name != 'limits'}
+        return cls(limits=limits, **plain)
 
 
-@dataclass
-class DecouplerOutput:
-    """One update: motor targets (th1, th2 per joint, motors order) and status.
+def damping_limit(frequency_ratio: float) -> float:
+    """Largest damping ratio the injection may aim for at omega_l / omega_m.
 
-    Tuples of floats: the update runs at the control rate, and numpy on
-    2-element arrays cost more than the arithmetic (73 -> 22 us per update).
+    The injected damping passes through the motor loops; the linear analysis
+    of the cascade (docs/control.md) gives the ratio that damps the slowest
+    pole best: ~0.8 for a link mode far below the motor loop, falling about
+    linearly to ~0.3 at half its bandwidth. Never below 0.1.
     """
+    return max(0.8 - 1.1 * frequency_ratio, 0.1)
 
-    theta: tuple                 # rad, (j0_m1, j0_m2, j1_m1, j1_m2)
-    theta_rate: tuple            # rad/s, same order
-    motor_load_torque: tuple     # N m, Rs F_i at the commanded equilibrium
-    q_command: tuple             # rad, slewed q_d per joint (before correction)
-    load_torque: tuple           # N m, T used per joint
-    stiffness_effective: tuple   # N m/rad per joint
-    stiffness_interval: tuple    # ((K_min, K_max), (K_min, K_max)) per joint
-    flags: tuple = (0, 0)        # FLAG_* bits per joint
+
+class MotorTargets(NamedTuple):
+    """One update's output, motors order (j0_m1, j0_m2, j1_m1, j1_m2), SI."""
+
+    theta: tuple          # rad, theta_d
+    theta_rate: tuple     # rad/s, theta_dot_d
+    effort: tuple         # N m, feed-forward torque: Rs F + J theta_ddot_d + D_m theta_dot_d
+
+
+class JointStatus(NamedTuple):
+    """What decoupler/status reports per joint (STATUS_FIELDS order)."""
+
+    q_command: float            # rad, the reference q_r
+    stiffness_requested: float  # N m/rad, K_d
+    stiffness_effective: float  # N m/rad, K used
+    stiffness_min: float        # N m/rad, feasible interval under the present load
+    stiffness_max: float
+    flags: int                  # FLAG_* bits
+    tension_margin: float       # N, least tendon tension at the commanded equilibrium - min
+    load_estimate: float        # N m, the integral load estimate T_i
 
 
 class Decoupler:
-    """Stateful decoupler for the 2-DOF arm: slew limits, gravity feed-forward, eq. 15.
-
-    Call ``reset`` with the measured state (so the first command holds the arm
-    where it is), then ``update(dt, ...)`` at the control rate.
-    """
+    """Setpoints in, motor setpoints out; call ``start`` with the measured state first."""
 
     def __init__(self, params: ArmParams, config: DecouplerConfig = DecouplerConfig()):
         params.validate()
-        problems = config.validate()
-        if problems:
-            raise ValueError('; '.join(problems))
         self.params = params
         self.config = config
-        self.q_command = None            # rad per joint, slewed toward q_d
-        self.stiffness_command = None    # N m/rad per joint, slewed toward K_d
-        self.correction = (0.0, 0.0)     # rad per joint, outer position correction
+        self.reference = None
+        self.stiffness_requested = None
+        self.load_estimate = [0.0, 0.0]
+        self.holding = False
+        self._stiffness_raise = [0.0, 0.0]   # N m/rad, K used above the reference's
+        self._inertial = None                # N m, low-passed inertial feed-forward
+        self._intervals = [None, None]       # feasible K interval per joint, last update
+        self._last_setpoint_t = None
+        self._last_t = None
         self._theta_prev = None
+        self._t_prev = None
 
     @property
-    def ready(self) -> bool:
-        return self.q_command is not None
+    def started(self) -> bool:
+        return self.reference is not None
 
-    def reset(self, q_measured, stiffness_measured):
-        """Start from the measured joint angles [rad] and stiffness [N m/rad]: no jump."""
-        lo, hi = self.params.stiffness_min, self.params.stiffness_max
-        self.q_command = tuple(float(q) for q in q_measured)
-        self.stiffness_command = tuple(min(max(float(k), lo), hi) for k in stiffness_measured)
-        self.correction = (0.0, 0.0)
-        self._theta_prev = None
+    def start(self, t, q_measured, theta_measured):
+        """Start from the measured q [rad] at the stiffness the motors give (eq. 12), so
+        nothing jumps; then move K to the requested K_d (if set) at the measured q."""
+        th = theta_measured
+        k = [stiffness_of_motors(self.params, th[0], th[1]),
+             stiffness_of_motors(self.params, th[2], th[3])]
+        self.reference = Reference(self.config.limits, t, q_measured, k)
+        self.load_estimate = [0.0, 0.0]
+        self._last_t = t
+        if self.stiffness_requested is None:
+            self.stiffness_requested = list(k)
+        else:
+            self._replan(t, list(q_measured), None)
 
-    def load_torques(self, q):
-        """Torque the springs must supply at q [N m] (gravity, if compensated)."""
-        if not self.config.gravity_compensation:
-            return (0.0, 0.0)
-        return tuple(float(t) for t in gravity_torques(self.params, q[0], q[1]))
+    def configure(self, config: DecouplerConfig, t=None):
+        """New settings; a running reference re-plans under the new limits."""
+        self.config = config
+        if self.started:
+            self.reference.limits = config.limits
+            if t is not None:
+                self._replan(t, self.reference.target[:2], None)
 
-    def damping_shift(self, stiffness, q_measured, dq_measured):
-        """Equilibrium shift [rad] that adds joint damping: -(D_add / K) q_dot.
+    # --- setpoints -------------------------------------------------------------
 
-        The springs then push K (q0 - q) - D_add q_dot: the link sees viscous
-        damping D_add = 2 zeta sqrt(K M_jj(q)) - D_j on top of its own D_j
-        (paper section V: damping handled by feed-forward only was the weak
-        point). Needs the motor loops to be faster than the link mode.
+    def setpoint_rejection(self, positions: dict, joints) -> str:
+        """Why a joint setpoint {joint: q [rad]} is refused (joint limits), or None."""
+        lim = self.params.limits
+        for j, joint in enumerate(joints):
+            q = positions.get(joint)
+            if q is not None and not lim.lower[j] <= q <= lim.upper[j]:
+                return (f'{joint} {q:g} rad outside the joint limits '
+                        f'[{lim.lower[j]:g}, {lim.upper[j]:g}] rad')
+        return None
+
+    def set_joint_setpoint(self, t, q_target, velocity=None):
+        """Plan to q_target [rad] per joint (None = keep that joint's target)."""
+        target = [old if new is None else float(new)
+                  for old, new in zip(self.reference.target[:2], q_target)]
+        self.holding = False
+        self._last_setpoint_t = t
+        self._replan(t, target, velocity)
+
+    def set_stiffness(self, t, stiffness):
+        """Plan to K_d [N m/rad] per joint (None = keep)."""
+        self.stiffness_requested = [old if new is None else float(new)
+                                    for old, new in zip(self.stiffness_requested, stiffness)]
+        if self.started:
+            self._replan(t, self.reference.target[:2], None)
+
+    def _replan(self, t, q_target, velocity):
+        (q_now, _, _), (k_now, _) = self.reference.sample(t)
+        # A move to a new position raises K along its path before it starts; a stream
+        # (setpoints with a velocity) keeps K_d and relies on the raise in update().
+        streaming = velocity is not None and any(velocity)
+        k_path = self.stiffness_requested if streaming else self.path_stiffness(q_now, q_target)
+        k_target = [max(k, k_min) for k, k_min in zip(self.stiffness_requested, k_path)]
+        limits = self.motion_limits([min(a, b) for a, b in zip(k_now, k_target)])
+        self.reference.set_target(t, q_target, k_target, velocity, limits)
+
+    def motion_limits(self, stiffness):
+        """The configured limits, with each joint's acceleration and jerk lowered to what
+        its springs at K [N m/rad] can follow: the feed-forward deflection M a / K stays
+        within deflection_budget, and M j / K (the motor velocity it asks) within
+        deflection_budget / jerk_time."""
+        lim, cfg, p = self.config.limits, self.config, self.params
+        m_max = (float(mass_matrix(p, 0.0)[0][0]), float(mass_matrix(p, 0.0)[1][1]))
+        acc = tuple(min(a, cfg.deflection_budget * k / m)
+                    for a, k, m in zip(lim.acceleration, stiffness, m_max))
+        jerk = tuple(min(j, cfg.deflection_budget * k / (m * cfg.jerk_time))
+                     for j, k, m in zip(lim.jerk, stiffness, m_max))
+        return replace(lim, acceleration=acc, jerk=jerk)
+
+    def path_stiffness(self, q_from, q_to, samples=9):
+        """Least K [N m/rad] per joint feasible under gravity (and the load estimate) all
+        along the straight joint-space path: the reference raises K before it moves."""
+        p, cfg = self.params, self.config
+        need = [p.stiffness_min, p.stiffness_min]
+        for i in range(samples):
+            a = i / (samples - 1)
+            q = [f + a * (t - f) for f, t in zip(q_from, q_to)]
+            g = gravity_torques(p, *q) if cfg.gravity_compensation else (0.0, 0.0)
+            for j in range(2):
+                need[j] = max(need[j], self.feasible_interval(float(g[j]) + self.load_estimate[j])[0])
+        return need
+
+    def _check_timeout(self, t):
+        timeout = self.config.setpoint_timeout
+        if timeout > 0.0 and self._last_setpoint_t is not None and not self.holding \
+                and t - self._last_setpoint_t > timeout:
+            self.holding = True
+            (q_r, _, _), _ = self.reference.sample(t)
+            self._replan(t, q_r, None)
+            return True
+        return False
+
+    # --- the update ----------------------------------------------------------
+
+    def load_torque(self, t, q_r, dq_r, dt=0.0):
+        """tau_ff [N m] per joint for the reference motion at time t [s] (step 2, no T_i).
+
+        The inertial part (M q_r'' + c) is low-passed over feedforward_filter_time,
+        taken from the reference that far ahead so that it does not lag: through a
+        soft spring it asks the motors for M q_r''' / K, and the jerk of a re-planned
+        reference can jump (a stream re-plans on every sample).
         """
-        zeta = self.config.damping_ratio
-        if zeta <= 0.0 or dq_measured is None:
-            return (0.0, 0.0)
-        m = mass_matrix(self.params, q_measured[1])
-        passive = (self.params.upper_arm.damping, self.params.forearm.damping)
-        shift = []
-        for j in range(2):
-            added = max(2.0 * zeta * math.sqrt(stiffness[j] * m[j][j]) - passive[j], 0.0)
-            shift.append(-added * dq_measured[j] / stiffness[j])
-        return tuple(shift)
+        cfg, p = self.config, self.params
+        g = gravity_torques(p, *q_r)
+        damping = (p.upper_arm.damping * dq_r[0], p.forearm.damping * dq_r[1])
+        static = tuple(d + (float(gj) if cfg.gravity_compensation else 0.0)
+                       for d, gj in zip(damping, g))
+        if not cfg.inertia_feedforward:
+            return static
+        tau_f = cfg.feedforward_filter_time
+        (q_a, dq_a, ddq_a), _ = self.reference.sample(t + tau_f)
+        full = inverse_dynamics(p, q_a, dq_a, ddq_a)
+        inertial = [f - float(gj) - d * v for f, gj, d, v in zip(
+            full, gravity_torques(p, *q_a), (p.upper_arm.damping, p.forearm.damping), dq_a)]
+        if self._inertial is None or tau_f <= 0.0:
+            self._inertial = inertial
+        else:
+            a = dt / (tau_f + dt)
+            self._inertial = [old + a * (new - old) for old, new in zip(self._inertial, inertial)]
+        return (static[0] + self._inertial[0], static[1] + self._inertial[1])
 
-    def update(self, dt, q_target, stiffness_target, q_measured=None,
-               dq_measured=None) -> DecouplerOutput:
-        """Advance the slewed commands by dt [s] and decouple them into motor angles.
+    def present_interval(self, joint):
+        """The feasible K interval [N m/rad] of a joint at the last update (model range
+        before the first)."""
+        return self._intervals[joint] or (self.params.stiffness_min, self.params.stiffness_max)
 
-        q_measured [rad] feeds the optional position correction, and with
-        dq_measured [rad/s] the damping injection.
+    def feasible_interval(self, load):
+        """(K_min, K_max) [N m/rad] for a spring torque load [N m] under the margins."""
+        p, cfg = self.params, self.config
+        dl_max = spring_stretch(p.spring, max_tension(p, cfg.motor_torque_reserve))
+        return feasible_stiffness(p, abs(load) + cfg.torque_margin,
+                                  min_stretch(p, cfg.min_tension), dl_max)
+
+    def update(self, t, q, dq):
+        """One update at time t [s] with measured q [rad], q_dot [rad/s].
+
+        Returns (MotorTargets, (JointStatus, JointStatus), timed_out) where
+        timed_out is True on the update that started a setpoint-timeout hold.
         """
-        if not self.ready:
-            raise RuntimeError('Decoupler.update before reset')
-        cfg, params = self.config, self.params
-        q_step, k_step = cfg.max_position_rate * dt, cfg.max_stiffness_rate * dt
-        self.q_command = q_cmd = tuple(
-            _slew_scalar(c, float(t), q_step) for c, t in zip(self.q_command, q_target))
-        self.stiffness_command = k_cmd = tuple(
-            _slew_scalar(c, float(t), k_step) for c, t in zip(self.stiffness_command,
-                                                               stiffness_target))
-        if q_measured is not None and cfg.position_correction_gain > 0.0:
-            limit, gain = cfg.position_correction_limit, cfg.position_correction_gain * dt
-            self.correction = tuple(
-                min(max(c + gain * (qc - float(qm)), -limit), limit)
-                for c, qc, qm in zip(self.correction, q_cmd, q_measured))
-        load = self.load_torques(q_cmd)
-        intervals = tuple(feasible_stiffness(params, t) for t in load)
-        k_eff = tuple(nearest_feasible(k, iv) for k, iv in zip(k_cmd, intervals))
-        flags = tuple((FLAG_STIFFNESS_ADJUSTED if ke != kc else 0) | (FLAG_INFEASIBLE if lo > hi else 0)
-                      for ke, kc, (lo, hi) in zip(k_eff, k_cmd, intervals))
-        shift = (0.0, 0.0) if q_measured is None else \
-            self.damping_shift(k_eff, q_measured, dq_measured)
-
-        theta, motor_load = [], []
-        rs, rj = params.actuator.motor_pulley_radius, params.actuator.joint_pulley_radius
+        if not self.started:
+            raise RuntimeError('Decoupler.update before start')
+        p, cfg = self.params, self.config
+        dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        self._last_t = t
+        timed_out = self._check_timeout(t)
+        (q_r, dq_r, ddq_r), (k_r, _) = self.reference.sample(t)
+        _, _, acc_axes = self.reference.sample_axes(t)
+        tau_ff = self.load_torque(t, q_r, dq_r, dt)
+        m = mass_matrix(p, q[1])
+        act, s = p.actuator, p.spring
+        rs, rj = act.motor_pulley_radius, act.joint_pulley_radius
+        dl_min = min_stretch(p, cfg.min_tension)
+        dl_max = spring_stretch(s, max_tension(p, cfg.motor_torque_reserve))
+        links = (p.upper_arm, p.forearm)
+        # Equilibrium acceleration the motors' torque reserve gives: theta'' = reserve / J,
+        # and the equilibrium moves by Rs / RJ of the motor angle.
+        phi_acc_max = cfg.motor_torque_reserve * act.motor_torque_limit / act.motor_inertia \
+            * rs / rj
+        theta, sigma_acc, status = [], [], []
+        tau_springs = []
         for j in range(2):
-            k, t = k_eff[j], load[j]
-            th1, th2 = decouple(params, q_cmd[j] + self.correction[j] + shift[j], k, t)
-            theta += [th1, th2]
-            # Spring stretch at the commanded equilibrium: Rs S/2 +- RJ T/K.
-            half, arm = 0.5 * rs * (th1 + th2), rj * t / k
-            motor_load += [rs * spring_force(params.spring, half + arm),
-                           rs * spring_force(params.spring, half - arm)]
-        # theta_dot_d: the difference of theta_d over at least RATE_DT_MIN. The
-        # damping shift's part of it is phase lead the damping loop needs (without
-        # it the loop goes unstable once delays grow); the floor keeps an update
-        # right after another (a setpoint just after a tick, dt ~ 10 us) from
-        # turning a small velocity change into a huge feed-forward.
-        if self._theta_prev is None or dt <= 0.0:
+            load = tau_ff[j] + self.load_estimate[j]
+            interval = self._intervals[j] = self.feasible_interval(load)
+            # The reference plans K for the modelled load; what the present load needs
+            # beyond it is added at no more than the stiffness rate limit.
+            raise_to = max(nearest_feasible(k_r[j], interval) - k_r[j], 0.0)
+            # ... and given back slowly (stiffness_relax_rate), so a periodic motion that
+            # needs it for part of its cycle does not pump K up and down.
+            up, down = cfg.limits.stiffness_rate[j] * dt, cfg.stiffness_relax_rate * dt
+            self._stiffness_raise[j] += min(max(raise_to - self._stiffness_raise[j], -down), up)
+            k = min(k_r[j] + self._stiffness_raise[j], p.stiffness_max)
+            flags = (FLAG_STIFFNESS_ADJUSTED if abs(k - self.stiffness_requested[j]) > 1e-9
+                     else 0) | \
+                (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
+                (FLAG_HOLDING if self.holding else 0)
+            m_jj = float(m[j][j])
+            zeta = min(cfg.damping_ratio,
+                       damping_limit(math.sqrt(k / m_jj) / cfg.motor_bandwidth))
+            d_inj = max(2.0 * zeta * math.sqrt(k * m_jj) - links[j].damping, 0.0)
+            # The commanded torque keeps both tendons taut at the commanded equilibrium ...
+            # Bounded damping: the gain falls as the oscillation's velocity amplitude
+            # (from its energy: phase-free, so the command stays sinusoidal) exceeds
+            # what the motors can follow at the link's frequency, tau_d <= M_jj phi''_max.
+            e, de = q[j] - q_r[j], dq[j] - dq_r[j]
+            envelope = math.sqrt(de * de + k / m_jj * e * e)
+            tau_d_max = m_jj * phi_acc_max
+            d_eff = d_inj if d_inj * envelope <= tau_d_max else tau_d_max / envelope
+            commanded = load - d_eff * de
+            w_taut = max(taut_window(p, k, dl_min), 0.0)
+            tau_c = min(max(commanded, -w_taut), w_taut)
+            # ... and the whole spring torque, deflection included, stays below the
+            # tension the motors hold: beyond it the equilibrium yields to the link.
+            w_hold = max(tension_window(p, k, dl_max), 0.0)
+            total = k * (q_r[j] - q[j]) + tau_c
+            saturated = tau_c != commanded or abs(total) > w_hold
+            if abs(total) > w_hold:
+                tau_s = math.copysign(w_hold, total)
+                equilibrium = q[j] + tau_s / k
+            else:
+                tau_s = total
+                equilibrium = q_r[j] + tau_c / k
+            if saturated:
+                flags |= FLAG_SATURATED
+            # The load integral learns a load, not a swing: it runs at full rate while the
+            # link follows the reference, fades out as |q_dot - q_r'| reaches
+            # INTEGRAL_RATE_BAND, and never moves the equilibrium faster than
+            # INTEGRAL_SHIFT_RATE (the motors follow it without saturating).
+            weight = max(0.0, 1.0 - abs(de) / INTEGRAL_RATE_BAND)
+            if cfg.load_integral_time > 0.0 and weight > 0.0:
+                # T_I >= 4 M / D_total keeps the integral well inside the Routh bound
+                # M / D of the loop M s^3 + D s^2 + K s + K / T_I.
+                t_i = max(cfg.load_integral_time,
+                          INTEGRAL_MARGIN * m_jj / (links[j].damping + d_eff))
+                rate = weight * k * (q_r[j] - q[j]) / t_i
+                rate = min(max(rate, -INTEGRAL_SHIFT_RATE * k), INTEGRAL_SHIFT_RATE * k)
+                limit = cfg.load_integral_limit
+                self.load_estimate[j] = min(max(self.load_estimate[j] + dt * rate, -limit),
+                                            limit)
+            tau_springs.append((k, tau_s))
+            theta += decouple(p, equilibrium, k, 0.0)
+            sigma_acc.append(acc_axes[2 + j] / (2.0 * s.a * rs * rj * rj))
+            tension_least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
+            status.append(JointStatus(q_r[j], self.stiffness_requested[j], k, interval[0],
+                                      interval[1], flags, tension_least - cfg.min_tension,
+                                      self.load_estimate[j]))
+        # theta_dot_d: differenced over at least RATE_DT_MIN (an update right after
+        # another must not turn a small change into a huge velocity feed-forward).
+        if self._theta_prev is None:
             theta_rate = (0.0,) * 4
         else:
-            h = max(dt, RATE_DT_MIN)
+            h = max(t - self._t_prev, RATE_DT_MIN)
             theta_rate = tuple((a - b) / h for a, b in zip(theta, self._theta_prev))
-        self._theta_prev = theta = tuple(theta)
-        return DecouplerOutput(theta=theta, theta_rate=theta_rate,
-                               motor_load_torque=tuple(motor_load), q_command=q_cmd,
-                               load_torque=load, stiffness_effective=k_eff,
-                               stiffness_interval=intervals, flags=flags)
-
-
-def stiffness_of_motors(params: ArmParams, theta1, theta2):
-    """Eq. 12 from motor angles, clipped to the model range [N m/rad]."""
-    return float(np.clip(stiffness_from_sum(params, theta1 + theta2),
-                         params.stiffness_min, params.stiffness_max))
+        self._theta_prev, self._t_prev = tuple(theta), t
+        effort = []
+        for j, (k, tau_s) in enumerate(tau_springs):
+            half, arm = half_stretch(p, k), rj * tau_s / k
+            diff_acc = (rj / rs) * ddq_r[j]
+            for sign, i in ((1.0, 2 * j), (-1.0, 2 * j + 1)):
+                stretch = half + sign * arm
+                acc = 0.5 * sigma_acc[j] + sign * diff_acc
+                effort.append(rs * spring_force(s, stretch) + act.motor_inertia * acc
+                              + act.motor_damping * theta_rate[i])
+        return MotorTargets(tuple(theta), theta_rate, tuple(effort)), tuple(status), timed_out

@@ -1,38 +1,17 @@
-"""The ``decoupler`` node: (q_d, K_d) per joint -> motor angle setpoints (eq. 15).
+"""The ``decoupler`` node: (q_d, K_d) per joint -> motor setpoints (rclpy wiring).
 
-Subscribes ``joint_setpoint`` (JointState), ``stiffness_setpoint``
-(Float64MultiArray, NaN = keep), ``joint_states`` and ``motor_states``;
-publishes ``motor_setpoint`` (JointState: theta_d, theta_dot_d and, as effort,
-the static spring load Rs F_i each motor must hold) and ``decoupler/status``.
-The runtime stiffness knob is the ``<joint>.stiffness`` parameter; a
-``stiffness_setpoint`` message sets those parameters, so both paths are
-validated alike.
+Subscribes ``joint_setpoint`` (JointState: position q_d, optional velocity),
+``stiffness_setpoint`` (Float64MultiArray, NaN = keep), and polls
+``joint_states`` (and ``motor_states`` until it starts); publishes
+``motor_setpoint`` (JointState: theta_d, theta_dot_d and the feed-forward
+torque as effort) and ``decoupler/status``. The runtime stiffness knob is the
+``<joint>.stiffness`` parameter; a ``stiffness_setpoint`` message sets those
+parameters, so both paths are validated alike. Behaviour: vsa_arm_control.decoupler.
 
-When it works: on a timer at ``rate`` (500 Hz), and also at once when a good
-joint_setpoint arrives (``update_on_setpoint``, default true), at most once
-per period (a setpoint stream faster than ``rate`` waits for the timer, so
-the update rate stays about ``rate``). An update on a setpoint advances the
-slew limits by the time since the last update (<= one period) and restarts
-the timer, so the next tick comes one full period later with dt = 1/rate:
-both triggers move q_d and K_d at the same rate in wall time. The other
-inputs only store their message. The measured states are polled: the update
-takes the newest one (best effort, depth 1; no executor event per message,
-ros_common.PolledInputs) and parses it (or rejects it if bad), so a
-joint_states stream faster than the decoupler costs little. ``motor_states``
-is only read until the first update (the measured stiffness the decoupler
-starts from); then that subscription is dropped.
-
-Measured (``python benchmarks/run.py``, 10 s each; the decoupler and a bare
-rclpy relay each in its own process on the EventsExecutor, both fed the same
-joint_setpoint stream toggling at ~213 Hz; 2-core machine),
-joint_setpoint -> motor_setpoint [us]:
-
-    design                       decoupler p50/p99   relay p50/p99   ratio p50
-    timer only (500 Hz)            1432 / 2455         485 /  935      2.95
-    timer + update on setpoint      697 / 1197         625 / 1141      1.12
-
-JointStates come in and go out serialized (vsa_arm_control.wire), which
-pays for most of Decoupler.update (~50 us per call, ``pure_costs``).
+It updates on a timer at ``update_rate``, and at once when a good
+joint_setpoint arrives (``update_on_setpoint``, at most once per period), so a
+setpoint reaches the motors without waiting for the timer. Before it has
+both states it publishes nothing; it starts by holding what it measures.
 """
 
 import math
@@ -43,93 +22,58 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .decoupler import Decoupler, DecouplerConfig, FLAG_HOLDING, POLICIES, \
-    stiffness_of_motors, stiffness_rejection
-from .ros_common import PolledInputs, clock_ns, declare_model_parameters, descriptor, \
-    float_array, latest_value_qos, named_values, on_demand_publisher, on_own_parameters, \
-    read_joint_state, spin_nodes, stamp_parts
+from .decoupler import CONFIG_SCHEMA, STATUS_FIELDS, Decoupler, DecouplerConfig
+from .equilibrium import stiffness_rejection
+from .model import MODEL_SCHEMA, ArmParams, arm_params_from
+from .parameters import Param, Schema
+from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, named_values, \
+    on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
+from .ros_parameters import declare_schema, watch_parameters
 from .wire import JointStateEncoder
 
-STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
-                 'stiffness_min', 'stiffness_max', 'flags')
-CONFIG_PARAMETERS = ('gravity_compensation', 'stiffness_policy', 'max_position_rate',
-                     'max_stiffness_rate', 'position_correction_gain',
-                     'position_correction_limit', 'damping_ratio')
 THROTTLE_S = 1.0
+MAX_SETPOINT_VELOCITY = 20.0   # rad/s, physical range of joint_setpoint velocity
+
+
+def node_schema(joints, stiffness_check=None):
+    """The decoupler's parameters for these joint names (``<joint>.stiffness`` each)."""
+    k_lo, k_hi = ArmParams().stiffness_min, ArmParams().stiffness_max
+    own = [Param('joints', list(joints), 'joint names, shoulder first', read_only=True,
+                 length=2),
+           *(Param(f'{j}.stiffness', 5.0, f'{j} stiffness setpoint K_d (the eq. 12 range)', 'N m/rad', low=k_lo, high=k_hi) for j in joints),
+           Param('update_rate', 500.0, 'update rate', 'Hz', low=1.0, high=5000.0,
+                 read_only=True),
+           Param('update_on_setpoint', True, 'also update as soon as a joint_setpoint arrives '
+                 '(lower latency)', read_only=True)]
+    checks = [stiffness_check] if stiffness_check else []
+    return Schema(own, checks) + CONFIG_SCHEMA + MODEL_SCHEMA.prefixed('model.')
 
 
 class DecouplerNode(PolledInputs, Node):
-    """Joint position + stiffness setpoints in, four motor angle setpoints out."""
+    """Joint position + stiffness setpoints in, four motor setpoints out."""
 
     def __init__(self, node_name='decoupler', *, context=None, **kwargs):
         super().__init__(node_name, context=context, **kwargs)
-        self.model = declare_model_parameters(self)
-        self.joints = list(self.declare_parameter(
-            'joints', ['shoulder', 'elbow'],
-            descriptor('joint names, shoulder first (read-only)', read_only=True)).value)
-        if len(self.joints) != 2 or len(set(self.joints)) != 2:
-            raise ValueError(f'joints: need two distinct names, got {self.joints}')
+        self.joints = list(self.declare_parameter('joints', ['shoulder', 'elbow']).value)
+        self.undeclare_parameter('joints')
+        self.schema = node_schema(self.joints, self._stiffness_problems)
+        self.core = None
+        values = declare_schema(self, self.schema)
         self.motors = [f'{j}_{m}' for j in self.joints for m in ('m1', 'm2')]
+        self.core = Decoupler(arm_params_from(values, 'model.'), self._config(values))
+        self.core.stiffness_requested = [values[f'{j}.stiffness'] for j in self.joints]
+        watch_parameters(self, self.schema, self._apply)
+        self.period = 1.0 / values['update_rate']
+        self.update_on_setpoint = values['update_on_setpoint']
+        self.q, self.dq, self.theta = None, None, None
+        self._last_update = None         # time.monotonic() of the last update
+        self._last_setpoint_update = None
 
-        defaults = DecouplerConfig()
-        k_lo, k_hi = self.model.stiffness_min, self.model.stiffness_max
-        for joint in self.joints:
-            self.declare_parameter(f'{joint}.stiffness', 5.0, descriptor(
-                f'{joint} stiffness setpoint K_d [N m/rad] (eq. 12 range)', low=k_lo, high=k_hi))
-        self.declare_parameter('gravity_compensation', defaults.gravity_compensation, descriptor(
-            'feed the 2-link gravity torque forward into eq. 15'))
-        self.declare_parameter('stiffness_policy', defaults.stiffness_policy, descriptor(
-            'infeasible stiffness under the current load: nearest (raise/lower to the '
-            'feasible interval, reported) or reject (refuse the request)',
-            additional=f'one of {POLICIES}'))
-        self.declare_parameter('max_position_rate', defaults.max_position_rate, descriptor(
-            'slew limit on q_d [rad/s]', low=1e-3, high=100.0))
-        self.declare_parameter('max_stiffness_rate', defaults.max_stiffness_rate, descriptor(
-            'slew limit on K_d [N m/rad/s]', low=1e-3, high=1000.0))
-        self.declare_parameter('position_correction_gain', defaults.position_correction_gain,
-                               descriptor('outer integral gain on q_d - q [1/s] (0 = off)',
-                                          low=0.0, high=100.0))
-        self.declare_parameter('position_correction_limit', defaults.position_correction_limit,
-                               descriptor('clamp of the outer position correction [rad]',
-                                          low=0.0, high=1.0))
-        self.declare_parameter('damping_ratio', defaults.damping_ratio, descriptor(
-            'joint damping ratio added by moving the equilibrium against the measured '
-            'joint velocity (0 = passive damping only)', low=0.0, high=2.0))
-        rate = self.declare_parameter('rate', 500.0, descriptor(
-            'update rate [Hz] (read-only)', read_only=True, low=1.0, high=5000.0)).value
-        self.declare_parameter('command_timeout', 0.0, descriptor(
-            'seconds without a joint_setpoint before holding the commanded position '
-            '(0 = setpoints latch forever)', low=0.0, high=3600.0))
-        self.update_on_setpoint = self.declare_parameter('update_on_setpoint', True, descriptor(
-            'also update as soon as a joint_setpoint arrives, not only on the timer '
-            '(lower latency; read-only)', read_only=True)).value
-
-        self.core = Decoupler(self.model, self._config_from({}))
-        self.stiffness_target = [self.get_parameter(f'{j}.stiffness').value
-                                 for j in self.joints]
-        self.command_timeout = self.get_parameter('command_timeout').value
-        self.q_requested = {}   # joint -> latest good q_d [rad]
-        self.q_measured = None
-        self.dq_measured = None
-        self.theta_measured = None
-        self.last_setpoint_ns = None    # node clock [ns] of the last good joint_setpoint
-        self.holding = False
-        self.dt = 1.0 / rate
-        self._last_update = None        # time.monotonic() of the last published update
-        self._last_setpoint_update = None   # ... of the last update run by a setpoint
-        self._joint_states_raw = None   # latest unparsed joint_states / motor_states
-        self._motor_states_raw = None
-
-        on_own_parameters(self, self._owns, self._validate, self._apply)
-        # JointStates come in serialized (raw=True) and go out as bytes, through
-        # vsa_arm_control.wire: cheaper than rclpy message objects at these rates.
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10,
                                  raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
                                  self._on_stiffness_setpoint, 10)
-        # Latest-value inputs, polled: the update takes the newest state (depth 1,
-        # never a backlog: a stale joint velocity destabilises the damping
-        # injection), with no executor event per message (ros_common.PolledInputs).
+        # Latest-value inputs, polled by the update (ros_common.PolledInputs).
         self._joint_states_sub = self.create_polled_subscription(
             JointState, 'joint_states', self._on_joint_states, latest_value_qos(), raw=True)
         self._motor_states_sub = self.create_polled_subscription(
@@ -138,49 +82,37 @@ class DecouplerNode(PolledInputs, Node):
         self._motor_setpoint = JointStateEncoder(self.motors)
         self.status_pub, self._status_listeners = on_demand_publisher(
             self, Float64MultiArray, 'decoupler/status')
-        self.timer = self.create_timer(self.dt, self._on_timer)
+        self.timer = self.create_timer(self.period, self._update)
 
     # --- parameters ---------------------------------------------------------
 
-    def _owns(self, name):
-        return name in CONFIG_PARAMETERS or name == 'command_timeout' or \
-            name in {f'{j}.stiffness' for j in self.joints}
+    @staticmethod
+    def _config(values):
+        return DecouplerConfig.from_values({p.name: values[p.name] for p in CONFIG_SCHEMA})
 
-    def _config_from(self, changes):
-        values = {n: changes.get(n, self.get_parameter(n).value) for n in CONFIG_PARAMETERS}
-        return DecouplerConfig(**values)
-
-    def _load_now(self):
-        """Load torque per joint at the current command (None before the first state)."""
-        if not self.core.ready:
-            return [None, None]
-        return list(self.core.load_torques(self.core.q_command))
-
-    def _validate(self, changes):
-        config = self._config_from(changes)
-        problems = config.validate()
-        reject_infeasible = config.stiffness_policy == 'reject'
-        loads = self._load_now()
+    def _stiffness_problems(self, values):
+        """K_d outside the model's range, or (policy reject) infeasible under the load."""
+        if self.core is None:
+            return []
+        reject = values['stiffness_policy'] == 'reject' and self.core.started
+        problems = []
         for j, joint in enumerate(self.joints):
-            name = f'{joint}.stiffness'
-            if name in changes:
-                reason = stiffness_rejection(
-                    self.model, changes[name], loads[j] if reject_infeasible else None)
-                if reason:
-                    problems.append(f'{name}: {reason}')
-        timeout = changes.get('command_timeout', 0.0)
-        if not (isinstance(timeout, float) and math.isfinite(timeout) and timeout >= 0.0):
-            problems.append(f'command_timeout: must be a finite number >= 0 s, got {timeout!r}')
-        return '; '.join(problems) or None
+            interval = self.core.present_interval(j) if reject else None
+            reason = stiffness_rejection(self.core.params, values[f'{joint}.stiffness'],
+                                         interval)
+            if reason:
+                problems.append(f'{joint}.stiffness: {reason}')
+        return problems
 
-    def _apply(self, changes):
-        self.core.config = self._config_from(changes)
-        for j, joint in enumerate(self.joints):
-            if f'{joint}.stiffness' in changes:
-                self.stiffness_target[j] = changes[f'{joint}.stiffness']
-        self.command_timeout = changes.get('command_timeout', self.command_timeout)
+    def _apply(self, values, changed):
+        self.core.configure(self._config(values), self._now())
+        if any(n.endswith('.stiffness') for n in changed):
+            self.core.set_stiffness(self._now(), [values[f'{j}.stiffness'] for j in self.joints])
 
     # --- inputs -------------------------------------------------------------
+
+    def _now(self):
+        return clock_ns(self.get_clock()) * 1e-9
 
     def _warn(self, text):
         self.get_logger().warning(text, throttle_duration_sec=THROTTLE_S)
@@ -188,24 +120,34 @@ class DecouplerNode(PolledInputs, Node):
     def _on_joint_setpoint(self, raw):
         try:
             msg = read_joint_state(raw)
-            requested = named_values(msg.name, msg.position, self.joints, 'joint_setpoint.position')
+            positions = named_values(msg.name, msg.position, self.joints,
+                                     'joint_setpoint.position')
+            velocities = named_values(msg.name, msg.velocity, self.joints,
+                                      'joint_setpoint.velocity') if msg.velocity else {}
+            if not positions:
+                raise ValueError('no joint names')
+            fast = [j for j, v in velocities.items() if abs(v) > MAX_SETPOINT_VELOCITY]
+            if fast:
+                raise ValueError(f'joint_setpoint.velocity: |v| > {MAX_SETPOINT_VELOCITY} '
+                                 f'rad/s for {fast}')
+            reason = self.core.setpoint_rejection(positions, self.joints)
+            if reason:
+                raise ValueError(reason)
         except ValueError as err:
             self._warn(f'joint_setpoint rejected: {err}; keeping the last good setpoint')
             return
-        if not requested:
-            self._warn('joint_setpoint rejected: no joint names')
+        if not self.core.started:
+            self._warn('joint_setpoint before the first joint_states/motor_states: ignored')
             return
-        self.q_requested.update(requested)
-        self.last_setpoint_ns = clock_ns(self.get_clock())
-        self.holding = False
-        if self.update_on_setpoint:
-            now = time.monotonic()
-            if self._last_setpoint_update is None or \
-                    now - self._last_setpoint_update >= self.dt:
-                elapsed = self.dt if self._last_update is None else now - self._last_update
-                self._last_setpoint_update = now
-                self._update(min(elapsed, self.dt))
-                self.timer.reset()          # next tick one full period from now
+        velocity = [velocities.get(j, 0.0) for j in self.joints] if velocities else None
+        self.core.set_joint_setpoint(self._now(), [positions.get(j) for j in self.joints],
+                                     velocity)
+        now = time.monotonic()
+        if self.update_on_setpoint and (self._last_setpoint_update is None or
+                                        now - self._last_setpoint_update >= self.period):
+            self._last_setpoint_update = now
+            self._update()
+            self.timer.reset()          # next tick one full period from now
 
     def _on_stiffness_setpoint(self, msg):
         data = list(msg.data)
@@ -215,107 +157,65 @@ class DecouplerNode(PolledInputs, Node):
             return
         updates = [Parameter(f'{j}.stiffness', Parameter.Type.DOUBLE, float(k))
                    for j, k in zip(self.joints, data) if not math.isnan(k)]
-        if not updates:
-            return
-        result = self.set_parameters_atomically(updates)
-        if not result.successful:
+        result = self.set_parameters_atomically(updates) if updates else None
+        if result is not None and not result.successful:
             self._warn(f'stiffness_setpoint rejected: {result.reason}')
 
     def _on_joint_states(self, raw):
-        self._joint_states_raw = raw
-
-    def _on_motor_states(self, raw):
-        if not self.core.ready:
-            self._motor_states_raw = raw
-
-    def _parse_joint_states(self, raw):
         try:
             msg = read_joint_state(raw)
-            values = named_values(msg.name, msg.position, msg.name, 'joint_states.position')
-            q = [values[j] for j in self.joints]
-            dq = None
-            if msg.velocity:
-                rates = named_values(msg.name, msg.velocity, msg.name, 'joint_states.velocity')
-                dq = [rates[j] for j in self.joints]
-            self.q_measured, self.dq_measured = q, dq
+            q = named_values(msg.name, msg.position, msg.name, 'joint_states.position')
+            dq = named_values(msg.name, msg.velocity, msg.name, 'joint_states.velocity')
+            self.q, self.dq = [q[j] for j in self.joints], [dq[j] for j in self.joints]
         except (ValueError, KeyError) as err:
             self._warn(f'joint_states rejected: {err}')
 
-    def _parse_motor_states(self, raw):
+    def _on_motor_states(self, raw):
         try:
             msg = read_joint_state(raw)
-            values = named_values(msg.name, msg.position, msg.name, 'motor_states.position')
-            self.theta_measured = [values[m] for m in self.motors]
+            theta = named_values(msg.name, msg.position, msg.name, 'motor_states.position')
+            self.theta = [theta[m] for m in self.motors]
         except (ValueError, KeyError) as err:
             self._warn(f'motor_states rejected: {err}')
 
     # --- the work -----------------------------------------------------------
 
-    def _on_timer(self):
-        self._update()
-
-    def _update(self, dt=None):
-        """One update: slew by dt [s] (default 1/rate), decouple, publish."""
+    def _update(self):
         self.take_polled(self._joint_states_sub)
-        if self._joint_states_raw is not None:
-            self._parse_joint_states(self._joint_states_raw)
-            self._joint_states_raw = None
-        if not self.core.ready:
+        if not self.core.started:
             self.take_polled(self._motor_states_sub)
-            if self._motor_states_raw is not None:
-                self._parse_motor_states(self._motor_states_raw)
-                self._motor_states_raw = None
-            if self.q_measured is None or self.theta_measured is None:
-                return  # nothing to hold yet: publish nothing rather than a guess
-            th = self.theta_measured
-            self.core.reset(self.q_measured, [stiffness_of_motors(self.model, th[0], th[1]),
-                                              stiffness_of_motors(self.model, th[2], th[3])])
-            self.get_logger().info(
-                f'holding measured position q = {[round(q, 4) for q in self.q_measured]} rad')
-            # Needed no more: drop the full-rate subscription (CPU per message).
-            self.destroy_subscription(self._motor_states_sub)
-            self.q_hold = list(self.core.q_command)
-        if self.q_requested and self.command_timeout > 0.0 and not self.holding:
-            age = (clock_ns(self.get_clock()) - self.last_setpoint_ns) * 1e-9
-            if age > self.command_timeout:
-                self.holding = True
-                self.q_hold = list(self.core.q_command)
-                self.q_requested = {}
-                self._warn(f'no joint_setpoint for {age:.2f} s > command_timeout: '
-                           'holding the commanded position')
-        # Joints never commanded (or timed out) hold where they were.
-        q_target = [self.q_requested.get(j, self.q_hold[i]) for i, j in enumerate(self.joints)]
-        out = self.core.update(self.dt if dt is None else dt, q_target,
-                               self.stiffness_target, self.q_measured,
-                               self.dq_measured)
-        if any(out.flags):
-            for j, joint in enumerate(self.joints):
-                if out.flags[j]:
-                    lo, hi = out.stiffness_interval[j]
-                    self._warn(f'{joint}: stiffness {self.stiffness_target[j]:.3g} N m/rad '
-                               f'not feasible under {out.load_torque[j]:.3g} N m load '
-                               f'(feasible [{lo:.3g}, {hi:.3g}]); using '
-                               f'{out.stiffness_effective[j]:.3g}')
+            if self.q is None or self.theta is None:
+                return          # nothing to hold yet: publish nothing rather than a guess
+            self.core.start(self._now(), self.q, self.theta)
+            self.destroy_subscription(self._motor_states_sub)   # needed no more
+            self.get_logger().info(f'holding measured q = {[round(v, 4) for v in self.q]} rad')
+        t = self._now()
+        targets, status, timed_out = self.core.update(t, self.q, self.dq)
+        if timed_out:
+            self._warn('no joint_setpoint within setpoint_timeout: holding position')
+        for joint, st in zip(self.joints, status):
+            if st.flags & 1:
+                self._warn(f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not '
+                           f'feasible under the present load (feasible [{st.stiffness_min:.3g}'
+                           f', {st.stiffness_max:.3g}]); using {st.stiffness_effective:.3g}')
         self.motor_pub.publish(self._motor_setpoint.encode(
-            *stamp_parts(clock_ns(self.get_clock())), out.theta, out.theta_rate,
-            out.motor_load_torque))
+            *stamp_parts(clock_ns(self.get_clock())), targets.theta, targets.theta_rate,
+            targets.effort))
         self._last_update = time.monotonic()
-        if self._status_listeners.count:      # ~30 us a message: only while subscribed
-            self.status_pub.publish(self._status(out))
+        if self._status_listeners.count:
+            self.status_pub.publish(status_message(self.joints, status))
 
-    def _status(self, out):
-        rows = []
-        for j in range(len(self.joints)):
-            flags = int(out.flags[j]) | (FLAG_HOLDING if self.holding else 0)
-            rows += [out.q_command[j], self.stiffness_target[j], out.stiffness_effective[j],
-                     *out.stiffness_interval[j], float(flags)]
-        msg = float_array(rows)
-        n = len(STATUS_FIELDS)
-        msg.layout.dim = [
-            MultiArrayDimension(label='joints:' + ','.join(self.joints),
-                                size=len(self.joints), stride=len(rows)),
-            MultiArrayDimension(label=','.join(STATUS_FIELDS), size=n, stride=n)]
-        return msg
+
+def status_message(joints, status) -> Float64MultiArray:
+    """decoupler/status: STATUS_FIELDS per joint, layout labels say so."""
+    rows = [float(v) for st in status for v in st]
+    msg = float_array(rows)
+    n = len(STATUS_FIELDS)
+    msg.layout.dim = [
+        MultiArrayDimension(label='joints:' + ','.join(joints), size=len(joints),
+                            stride=len(rows)),
+        MultiArrayDimension(label=','.join(STATUS_FIELDS), size=n, stride=n)]
+    return msg
 
 
 def main(args=None):

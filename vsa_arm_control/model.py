@@ -413,3 +413,26 @@ def mass_matrix(params: ArmParams, q_elbow):
     m11 = u.inertia + u.mass * u.com ** 2 + f.inertia + f.mass * (
         u.length ** 2 + f.com ** 2) + 2.0 * coupling
     return np.array([[m11, m12], [m12, m22]])
+
+
+def inverse_dynamics(params: ArmParams, q, dq, ddq):
+    """Joint torques [N m] the springs must supply for the motion (q, q_dot, q_ddot).
+
+    tau = M(q) q_ddot + c(q, q_dot) + D q_dot + G(q) (eq. 11 for the 2-link arm),
+    with the Coriolis/centrifugal terms c1 = -h (2 q1' q2' + q2'^2), c2 = h q1'^2,
+    h = m2 l1 c2 sin q2. Scalar math: it runs in the control loop.
+    """
+    u, f, g = params.upper_arm, params.forearm, params.gravity
+    q1, q2 = q
+    w1, w2 = dq
+    a1, a2 = ddq
+    coupling = f.mass * u.length * f.com
+    m22 = f.inertia + f.mass * f.com ** 2
+    m12 = m22 + coupling * math.cos(q2)
+    m11 = u.inertia + u.mass * u.com ** 2 + f.inertia + f.mass * (
+        u.length ** 2 + f.com ** 2) + 2.0 * coupling * math.cos(q2)
+    h = coupling * math.sin(q2)
+    outer = g * f.mass * f.com * math.sin(q1 + q2)
+    g1 = g * (u.mass * u.com + f.mass * u.length) * math.sin(q1) + outer
+    return (m11 * a1 + m12 * a2 - h * (2.0 * w1 * w2 + w2 * w2) + u.damping * w1 + g1,
+            m12 * a1 + m22 * a2 + h * w1 * w1 + f.damping * w2 + outer)

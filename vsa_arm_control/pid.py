@@ -5,7 +5,9 @@ The control law, one sample of length dt [s] (k = this sample):
     e_k   = theta_d - theta                                  error [rad]
     P_k   = p e_k                                            [N m]
     D_k   = -d v_k                                           [N m]
-    F_k   = k_v theta_dot_d                                  velocity feed-forward [N m]
+    F_k   = k_v theta_dot_d + tau_ff                         feed-forward [N m]: velocity, and
+                                                             the setpoint's torque (motor_setpoint
+                                                             effort: spring load, inertia)
     u*_k  = P_k + I_k + D_k + F_k                            unsaturated output [N m]
     u_k   = clamp(u*_k, u_min, u_max)                        output, the motor torque [N m]
     I_k+1 = clamp(I_k + i e_k dt + AW_k, i_min, i_max)       integral term [N m]
@@ -40,6 +42,8 @@ import math
 import numbers
 from typing import NamedTuple, Optional
 
+from .parameters import Param, Schema
+
 ANTIWINDUP_STRATEGIES = ('none', 'back_calculation', 'conditional_integration')
 
 
@@ -47,28 +51,27 @@ ANTIWINDUP_STRATEGIES = ('none', 'back_calculation', 'conditional_integration')
 class Gains:
     """PID gains and limits for one motor, SI at the gearbox output shaft.
 
-    Defaults are tuned for the default arm (J = 0.0626 kg m^2, D_m = 0.02
-    N m s/rad, spring load Rs F, 6 N m torque limit) at 1 kHz with
-    tools/tune_pid.py: the PD part places a double pole near 49 rad/s
-    (zeta = (d + D_m) / (2 sqrt(J p)) = 0.98); i is a slow trim of the spring
-    load (p/i = 3 s) so the integral zero costs <= 1.8 % overshoot. 0.2 rad
-    steps (6 N m saturated for 32-38 ms): rise 10-90 % 71-74 ms, overshoot
-    <= 1.2 %, 2 % settling 127-139 ms at K = 1..10 N m/rad. Conditional
+    Defaults for the default arm (J = 0.0626 kg m^2, D_m = 0.02 N m s/rad,
+    6 N m torque limit) at 1 kHz: the PD part places a double pole near
+    omega_m = sqrt(p / J) = 113 rad/s with zeta = (d + D_m) / (2 sqrt(J p))
+    = 0.92 (the decoupler's motor_bandwidth assumes it); the spring load and
+    the motor's inertia come as feed-forward torque in the setpoint, so the
+    integral only trims model error (zero at i / p = 1 rad/s). Conditional
     integration, because back calculation drains the integrator while the P
-    term alone saturates the output (a 3-5 mrad tail after such steps).
+    term alone saturates the output.
     """
 
-    p: float = 150.0                 # N m/rad
-    i: float = 50.0                  # N m/(rad s)
-    d: float = 6.0                   # N m s/rad, on the measured velocity
-    i_clamp_max: float = 3.0         # N m, upper bound of the integral term
-    i_clamp_min: float = -3.0        # N m, lower bound of the integral term
+    p: float = 800.0                 # N m/rad
+    i: float = 800.0                 # N m/(rad s)
+    d: float = 13.0                  # N m s/rad, on the measured velocity
+    i_clamp_max: float = 2.0         # N m, upper bound of the integral term
+    i_clamp_min: float = -2.0        # N m, lower bound of the integral term
     u_clamp_max: float = 6.0         # N m, output (motor torque) upper limit
     u_clamp_min: float = -6.0        # N m, output (motor torque) lower limit
     antiwindup_strategy: str = 'conditional_integration'
     tracking_time_constant: float = 0.0   # s, back_calculation T_t; 0 = automatic
     derivative_filter_tau: float = 0.002  # s, filter on the differenced position
-    velocity_feedforward: float = 6.0     # N m s/rad, k_v on theta_dot_d (= d)
+    velocity_feedforward: float = 13.0    # N m s/rad, k_v on theta_dot_d (= d)
 
     def validate(self) -> None:
         """Raise ValueError with every reason these gains are unusable."""
@@ -96,32 +99,55 @@ def _is_number(value) -> bool:
         and math.isfinite(value)
 
 
+def _gains_params():
+    g = Gains()
+    nonneg = dict(low=0.0)
+    return [
+        Param('p', g.p, 'proportional gain', 'N m/rad', high=1.0e5, **nonneg),
+        Param('i', g.i, 'integral gain; 0 = no integral term', 'N m/(rad s)', high=1.0e6,
+              **nonneg),
+        Param('d', g.d, 'derivative gain on the measured velocity', 'N m s/rad', high=1.0e4,
+              **nonneg),
+        Param('i_clamp_max', g.i_clamp_max, 'upper bound of the integral term', 'N m',
+              low=0.0, high=1.0e3),
+        Param('i_clamp_min', g.i_clamp_min, 'lower bound of the integral term', 'N m',
+              low=-1.0e3, high=0.0),
+        Param('u_clamp_max', g.u_clamp_max, 'output (motor torque) upper limit', 'N m',
+              low=0.0, high=1.0e3),
+        Param('u_clamp_min', g.u_clamp_min, 'output (motor torque) lower limit', 'N m',
+              low=-1.0e3, high=0.0),
+        Param('antiwindup_strategy', g.antiwindup_strategy, 'anti-windup strategy',
+              choices=ANTIWINDUP_STRATEGIES),
+        Param('tracking_time_constant', g.tracking_time_constant,
+              'back_calculation tracking time constant; 0 = sqrt(d/i), or p/i without d', 's',
+              high=1.0e3, **nonneg),
+        Param('derivative_filter_tau', g.derivative_filter_tau,
+              'filter on the differenced position when motor_states has no velocity; 0 = none',
+              's', high=10.0, **nonneg),
+        Param('velocity_feedforward', g.velocity_feedforward,
+              'torque per setpoint velocity; = d makes the D term act on the velocity error',
+              'N m s/rad', high=1.0e4, **nonneg),
+    ]
+
+
+def _clamp_checks(values):
+    errors = []
+    if values['u_clamp_min'] >= values['u_clamp_max']:
+        errors.append(f'output clamp: need u_clamp_min < u_clamp_max, got '
+                      f'[{values["u_clamp_min"]}, {values["u_clamp_max"]}] N m')
+    return errors
+
+
+#: Gains as parameters (names = Gains fields); a node declares them under a prefix.
+GAINS_SCHEMA = Schema(_gains_params(), [_clamp_checks])
+
+
 def gains_errors(gains: Gains) -> list:
     """All problems with ``gains`` as 'field: reason' strings (empty when usable)."""
-    errors = []
-    for f in fields(gains):
-        value = getattr(gains, f.name)
-        if f.name == 'antiwindup_strategy':
-            if value not in ANTIWINDUP_STRATEGIES:
-                errors.append(f'antiwindup_strategy: must be one of '
-                              f'{", ".join(ANTIWINDUP_STRATEGIES)}; got {value!r}')
-        elif not _is_number(value):
-            errors.append(f'{f.name}: must be a finite number, got {value!r}')
-    if errors:
-        return errors
-    for name in ('p', 'i', 'd', 'tracking_time_constant', 'derivative_filter_tau',
-                 'velocity_feedforward'):
-        if getattr(gains, name) < 0.0:
-            errors.append(f'{name}: must be >= 0, got {getattr(gains, name)}')
-    if not gains.i_clamp_min <= 0.0 <= gains.i_clamp_max:
-        errors.append(f'integral clamp: need i_clamp_min <= 0 <= i_clamp_max, got '
-                      f'[{gains.i_clamp_min}, {gains.i_clamp_max}] N m')
-    if not gains.u_clamp_min <= 0.0 <= gains.u_clamp_max or \
-            gains.u_clamp_min >= gains.u_clamp_max:
-        errors.append(f'output clamp: need u_clamp_min <= 0 <= u_clamp_max and '
-                      f'u_clamp_min < u_clamp_max, got '
-                      f'[{gains.u_clamp_min}, {gains.u_clamp_max}] N m')
-    return errors
+    values = {f.name: getattr(gains, f.name) for f in fields(gains)}
+    values = {k: float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+              for k, v in values.items()}
+    return GAINS_SCHEMA.validate(values)
 
 
 def gains_with(gains: Gains, changes: dict) -> Gains:
@@ -215,13 +241,16 @@ class Pid:
 
     def update(self, setpoint: float, measurement: float, dt: float,
                setpoint_velocity: float = 0.0,
-               measured_velocity: Optional[float] = None) -> float:
-        """One sample: theta_d, theta [rad], dt [s], theta_dot_d, theta_dot [rad/s] -> u [N m].
+               measured_velocity: Optional[float] = None,
+               feedforward: float = 0.0) -> float:
+        """One sample: theta_d, theta [rad], dt [s], theta_dot_d, theta_dot [rad/s] and a
+        feed-forward torque tau_ff [N m] -> u [N m].
 
         ``measured_velocity`` None: differentiate ``measurement`` (filtered).
         On bad input returns the last output unchanged; see ``rejected``.
         """
-        reason = _input_problem(setpoint, measurement, dt, setpoint_velocity, measured_velocity)
+        reason = _input_problem(setpoint, measurement, dt, setpoint_velocity, measured_velocity,
+                                feedforward)
         if reason:
             self.rejected = reason
             return self._terms.output
@@ -243,7 +272,7 @@ class Pid:
         p_term = g.p * error
         i_term = self._i_term
         d_term = -g.d * velocity
-        ff_term = g.velocity_feedforward * setpoint_velocity
+        ff_term = g.velocity_feedforward * setpoint_velocity + feedforward
         unsaturated = p_term + i_term + d_term + ff_term
         output = _clamp(unsaturated, g.u_clamp_min, g.u_clamp_max)
 
@@ -260,12 +289,14 @@ class Pid:
         return output
 
 
-def _input_problem(setpoint, measurement, dt, setpoint_velocity, measured_velocity):
+def _input_problem(setpoint, measurement, dt, setpoint_velocity, measured_velocity,
+                   feedforward=0.0):
     """Why a sample cannot be used, or None."""
     if not _is_number(dt) or dt <= 0.0:
         return f'dt: must be a finite number > 0 s, got {dt!r}'
     for name, value in (('setpoint', setpoint), ('measurement', measurement),
-                        ('setpoint_velocity', setpoint_velocity)):
+                        ('setpoint_velocity', setpoint_velocity),
+                        ('feedforward', feedforward)):
         if not _is_number(value):
             return f'{name}: must be a finite number, got {value!r}'
     if measured_velocity is not None and not _is_number(measured_velocity):

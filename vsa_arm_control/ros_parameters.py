@@ -106,3 +106,26 @@ def watch_parameters(node, schema, apply):
 
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(post_set)
+
+
+class PidParameters:
+    """A Pid's gains as parameters ``prefix + field`` on a node (control_toolbox's PidROS).
+
+    Declares GAINS_SCHEMA under the prefix, gives the Pid the declared gains,
+    and swaps them bumplessly after every good set (a bad one is refused
+    with its reasons, the gains stay).
+    """
+
+    def __init__(self, node, pid, prefix='gains.'):
+        from .parameters import strip_prefix
+        from .pid import GAINS_SCHEMA, Gains
+
+        self.pid = pid
+        self.prefix = prefix
+        self.schema = GAINS_SCHEMA.prefixed(prefix)
+
+        def gains_of(values):
+            return Gains(**strip_prefix(values, prefix))
+        pid.set_gains(gains_of(declare_schema(node, self.schema)))
+        watch_parameters(node, self.schema, lambda values, _changed:
+                         pid.set_gains(gains_of(values)))
