@@ -1,12 +1,14 @@
 """The fixed-step integrator (vsa_arm_sim.integrator) against scipy and physics.
 
 Pins: rk4_step is 4th order; the fused arm stepper equals the generic RK4 on
-plant.derivatives to rounding (with and without contact, with substeps);
-at dt = 1 ms the fixed-step run stays within the stated error bounds of
-scipy's solve_ivp (DOP853, rtol = atol = 1e-12) on scripted piecewise-constant
-motor torques (taut, slack and saturating) and through contact impacts;
-undamped, unforced motion conserves energy to the stated tolerance; the
-Simulation wrapper keeps time and resets.
+plant.derivatives to rounding (with and without contact, into the end stops,
+with a payload, with substeps); at dt = 1 ms the fixed-step run stays within
+the stated error bounds of scipy's solve_ivp (DOP853, rtol = atol = 1e-12) on
+scripted piecewise-constant motor torques (taut, slack and saturating) and
+through contact and end-stop impacts; undamped, unforced motion conserves
+energy to the stated tolerance, also bouncing off an end stop; the
+Simulation wrapper keeps time, resets, and swaps the plant (a payload)
+without recompiling the numba kernel.
 
 Error bounds at dt = 1 ms, checked at the 0.1 s segment ends (measured worst
 case in brackets; the bounds leave a margin of 4 or more):
@@ -15,8 +17,12 @@ case in brackets; the bounds leave a margin of 4 or more):
     |theta| < 3e-6 rad (5.4e-7), |theta'| < 3e-6 rad/s (5.5e-7)
   contact impacts (k = 1e4 N/m, three bounces), 1 s:
     substeps 1: |q| < 3e-5 rad (4.4e-6); substeps 4: |q| < 5e-6 rad (8.4e-7)
+  both joints into their end stops at 30 rad/s (default stops), 0.1 s, substeps 1:
+    |q| < 4e-3 rad (8.9e-4), |q'| < 0.1 rad/s (0.023)
 Energy (all damping 0, no input, 5 s): relative drift < 2e-6 (substeps 1);
-with a contact spring, < 1e-3 (substeps 2).
+with a contact spring, < 1e-3 (substeps 2); through the first end-stop
+impacts (undamped stops, 0.1 s), < 3e-3 (7.6e-4; RK4 loses a little energy
+in each impact, it never gains).
 """
 
 from dataclasses import replace
@@ -27,8 +33,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from vsa_arm_control.model import ArmParams
-from vsa_arm_sim.integrator import Simulation, make_arm_stepper, rk4_step
-from vsa_arm_sim.plant import ArmPlant, ContactParams, initial_state
+from vsa_arm_sim.integrator import Simulation, jit_kernel, make_arm_stepper, rk4_step
+from vsa_arm_sim.plant import ArmPlant, ContactParams, EndStopParams, initial_state
 
 DT = 1e-3
 ZERO_U = (0.0,) * 6
@@ -36,6 +42,8 @@ TAUT = initial_state((0.5, -0.3), (0.9, 0.6, 0.4, 0.8), (1.0, -2.0))
 SLACK = initial_state((1.0, 0.8), (0.05, 0.0, 0.0, 0.05))
 DROP = initial_state((0.9, -0.9), (0.2, 0.2, 0.5, 0.5))   # tip 14 mm above a floor at -0.45 m
 FLOOR = ContactParams(enabled=True, height=-0.45)
+# 30 rad/s into the shoulder's upper stop (2.1 rad) and the elbow's lower one (-2.1 rad)
+STOP = initial_state((2.05, -2.05), (0.9, 0.6, 0.4, 0.8), (30.0, -30.0))
 
 
 def torque_script(seed, segments=20, amplitude=1.5):
@@ -81,10 +89,11 @@ def test_rk4_is_fourth_order():
 @pytest.mark.parametrize('jit', [False, True], ids=['python', 'numba'])
 @pytest.mark.parametrize('contact', [None, FLOOR])
 @pytest.mark.parametrize('substeps', [1, 3])
-@pytest.mark.parametrize('x0', [TAUT, SLACK, DROP])
-def test_fused_stepper_equals_generic_rk4(contact, substeps, x0, jit):
+@pytest.mark.parametrize('x0', [TAUT, SLACK, DROP, STOP])
+@pytest.mark.parametrize('payload', [(0.0, 0.0), (0.4, 0.7)])
+def test_fused_stepper_equals_generic_rk4(contact, substeps, x0, jit, payload):
     """Both forms of the one kernel: plain Python, and numba-compiled (CI installs it)."""
-    plant = ArmPlant(ArmParams(), contact)
+    plant = ArmPlant(ArmParams(), contact, payload=payload)
     step = make_arm_stepper(plant, jit=jit)
     assert step.jit == jit
     u = (0.4, -0.3, 7.0, 0.1, 0.05, -0.02)
@@ -107,12 +116,23 @@ def test_free_motion_error_bound(x0, seed):
 
 @pytest.mark.parametrize('substeps, bound', [(1, 3e-5), (4, 5e-6)])
 def test_contact_impact_error_bound(substeps, bound):
-    """The tip drops onto the floor and bounces; motors hold their initial torque."""
-    plant = ArmPlant(ArmParams(), FLOOR)
+    """The tip drops onto the floor and bounces; motors hold their initial torque.
+
+    The end stops are off: this swing reaches the elbow's stop after the
+    bounces, and test_end_stop_impact_error_bound pins the stops.
+    """
+    plant = ArmPlant(ArmParams(), FLOOR, EndStopParams(enabled=False))
     rs = ArmParams().actuator.motor_pulley_radius
     hold = tuple(rs * f for f in plant.outputs(DROP).tension) + (0.0, 0.0)
     err = compare_with_solve_ivp(plant, DROP, [hold] * 10, substeps)
     assert err[0:2].max() < bound, err
+
+
+def test_end_stop_impact_error_bound():
+    """Both joints hit their stops at 30 rad/s and bounce back (motors free)."""
+    err = compare_with_solve_ivp(ArmPlant(), STOP, [ZERO_U] * 2, 1, segment_steps=50)
+    assert err[0:2].max() < 4e-3, err
+    assert err[2:4].max() < 0.1, err
 
 
 def undamped(params=ArmParams()):
@@ -121,17 +141,22 @@ def undamped(params=ArmParams()):
                    actuator=replace(params.actuator, motor_damping=0.0))
 
 
-@pytest.mark.parametrize('x0, contact, substeps, tolerance', [
-    (TAUT, None, 1, 2e-6),
-    (SLACK, None, 1, 2e-6),
-    (DROP, replace(FLOOR, damping=0.0), 2, 1e-3),
+NO_STOPS = EndStopParams(enabled=False)
+UNDAMPED_STOPS = EndStopParams(damping=(0.0, 0.0))
+
+
+@pytest.mark.parametrize('x0, contact, stops, substeps, tolerance', [
+    (TAUT, None, UNDAMPED_STOPS, 1, 2e-6),
+    (SLACK, None, UNDAMPED_STOPS, 1, 2e-6),
+    (DROP, replace(FLOOR, damping=0.0), NO_STOPS, 2, 1e-3),   # (it swings into a stop later)
+    (STOP, None, UNDAMPED_STOPS, 1, 3e-3),
 ])
-def test_energy_is_conserved_without_damping(x0, contact, substeps, tolerance):
-    plant = ArmPlant(undamped(), contact)
+def test_energy_is_conserved_without_damping(x0, contact, stops, substeps, tolerance):
+    plant = ArmPlant(undamped(), contact, stops)
     sim = Simulation(plant, DT, substeps, x0)
     e0 = plant.energy(x0)
     drift = 0.0
-    for _ in range(5000):
+    for _ in range(100 if x0 is STOP else 5000):
         drift = max(drift, abs(plant.energy(sim.step(ZERO_U)) - e0))
     assert drift / e0 < tolerance
 
@@ -155,3 +180,19 @@ def test_simulation_time_reset_and_run():
         Simulation(ArmPlant(), dt=0.0)
     with pytest.raises(ValueError):
         Simulation(ArmPlant(), substeps=0)
+
+
+@pytest.mark.parametrize('jit', [False, True], ids=['python', 'numba'])
+def test_set_payload_swaps_the_plant_without_recompiling(jit):
+    sim = Simulation(ArmPlant(), dt=DT, substeps=1, x0=TAUT, jit=jit)
+    signatures = len(jit_kernel().signatures)
+    sim.run(ZERO_U, 20)
+    sim.set_payload((0.3, 0.5))
+    assert sim.plant.payload == (0.3, 0.5) and sim.steps == 20
+    x = sim.run(ZERO_U, 20)
+    fresh = Simulation(ArmPlant(), dt=DT, substeps=1, x0=TAUT, jit=jit)
+    fresh.run(ZERO_U, 20)
+    fresh.set_plant(ArmPlant(payload=(0.3, 0.5)))
+    assert fresh.run(ZERO_U, 20) == x
+    assert x != Simulation(ArmPlant(), DT, 1, TAUT, jit=jit).run(ZERO_U, 40)
+    assert len(jit_kernel().signatures) == signatures == 1

@@ -3,8 +3,9 @@
 Pins: spring tensions, joint torques (eq. 8) and actual stiffness (eq. 12 when
 taut, the exact slope otherwise) equal model.py's independent numpy versions;
 motor torque saturation and the motor equation; the rigid-body equations
-(M(q) from the textbook formula, gravity from model.gravity_torques, the power
-balance dE/dt = input power - dissipation, which pins Coriolis terms); the
+(M(q) from the textbook formula, gravity from model.gravity_torques, end-stop
+torques beyond model.limits +- margin, the power balance dE/dt = input power
+- dissipation, which pins Coriolis terms and the stops' energy); the
 contact force and its Jacobian mapping; with the motors held, the joint
 settles where eq. 14 says (q0 - T/K when taut, the exact root when a tendon is
 slack); small oscillations at sqrt(K/M) for the paper's single joint, the
@@ -21,7 +22,8 @@ import pytest
 from vsa_arm_control import model
 from vsa_arm_control.model import ArmParams, gravity_torques
 from vsa_arm_sim.integrator import Simulation
-from vsa_arm_sim.plant import ArmPlant, ContactParams, derivatives, initial_state
+from vsa_arm_sim.plant import ArmPlant, ContactParams, EndStopParams, derivatives, \
+    initial_state
 
 DEFAULT = ArmParams()
 ZERO_U = (0.0,) * 6
@@ -31,8 +33,27 @@ STATES = [  # (q1, q2), (theta1..4), (dq1, dq2), (dtheta1..4)
     ((0.5, -0.3), (0.9, 0.6, 0.4, 0.8), (1.0, -2.0), (0.3, -0.1, 0.2, 0.5)),
     ((1.2, 0.8), (0.05, 0.0, 0.0, 0.05), (-0.5, 0.7), (0.0, 0.1, -0.2, 0.0)),   # slack
     ((-0.7, 1.9), (1.5, 1.5, 0.1, 2.5), (3.0, 1.0), (-1.0, 0.0, 0.0, 1.0)),
-    ((2.5, -2.0), (-1.0, 2.0, 1.0, -1.0), (0.0, 0.0), (0.0,) * 4),              # fully slack
+    ((2.5, -2.0), (-1.0, 2.0, 1.0, -1.0), (0.0, 0.0), (0.0,) * 4),   # fully slack, in stops
+    ((-2.13, 2.16), (0.3, 0.2, 0.4, 0.1), (-1.5, 2.0), (0.0, 0.5, 0.0, -0.5)),  # into the stops
+    ((2.12, -2.11), (0.3, 0.2, 0.4, 0.1), (-1.5, 2.0), (0.0, 0.5, 0.0, -0.5)),  # leaving them
 ]
+
+
+def stop_torques(p, x, stops=EndStopParams()):
+    """End stops at limits -+ margin: tau = max(0, pen (k + c pen')) pushing back."""
+    out = []
+    for j in range(2):
+        q, w = x[j], x[2 + j]
+        k, c = stops.stiffness[j], stops.damping[j]
+        below = p.limits.lower[j] - stops.margin - q
+        above = q - p.limits.upper[j] - stops.margin
+        if below > 0.0:
+            out.append(max(k * below - c * below * w, 0.0))
+        elif above > 0.0:
+            out.append(-max(k * above + c * above * w, 0.0))
+        else:
+            out.append(0.0)
+    return np.array(out)
 
 
 def state(s):
@@ -71,6 +92,7 @@ def test_outputs_match_model(s):
             model.joint_stiffness(DEFAULT, q[j], th[2 * j], th[2 * j + 1]), rel=1e-12, abs=1e-14)
     assert min(out.tension) >= 0.0
     assert out.contact_force == (0.0, 0.0)
+    assert_allclose(out.stop_torque, stop_torques(DEFAULT, x), rtol=1e-13)
 
 
 def test_stiffness_is_eq12_when_taut():
@@ -99,19 +121,20 @@ def test_motor_equation_and_saturation(command, applied):
 @pytest.mark.parametrize('s', STATES)
 @pytest.mark.parametrize('ext', [(0.0, 0.0), (0.3, -0.2)])
 def test_link_equation_at_rest(s, ext):
-    """Zero joint velocity: M(q) q'' = tau_E + tau_ext - G(q)."""
+    """Zero joint velocity: M(q) q'' = tau_E + tau_ext + tau_stop - G(q)."""
     x = initial_state(s[0], s[1])
     dx = derivatives(0.0, x, (0.0,) * 4 + ext, DEFAULT)
     tau_e = np.array(ArmPlant().outputs(x).joint_torque)
     expected = np.linalg.solve(mass_matrix(DEFAULT, x[1]),
-                               tau_e + np.array(ext) - gravity_torques(DEFAULT, x[0], x[1]))
+                               tau_e + np.array(ext) + stop_torques(DEFAULT, x)
+                               - gravity_torques(DEFAULT, x[0], x[1]))
     assert_allclose(dx[2:4], expected, rtol=1e-11, atol=1e-11)
 
 
 @pytest.mark.parametrize('s', STATES)
 @pytest.mark.parametrize('contact', [None, ContactParams(enabled=True, height=-0.2)])
 def test_power_balance(s, contact):
-    """dE/dt = tau_M . theta' + tau_ext . q' - dissipation (pins M(q), Coriolis, contact)."""
+    """dE/dt = tau_M . theta' + tau_ext . q' - dissipation (pins M(q), Coriolis, contact, stops)."""
     plant = ArmPlant(DEFAULT, contact)
     x = state(s)
     u = (0.7, -0.4, 9.0, -0.2, 0.15, -0.25)   # the third saturates to 6 N m
@@ -133,6 +156,12 @@ def test_power_balance(s, contact):
                       + DEFAULT.forearm.length * math.sin(x[0] + x[1]))
               + x[3] * DEFAULT.forearm.length * math.sin(x[0] + x[1]))
         power -= contact.damping * depth * vy * vy
+    stops = EndStopParams()
+    for j in range(2):   # stop damper power, -c pen (pen')^2, while the stop pushes
+        if stop_torques(DEFAULT, x)[j] != 0.0:
+            pen = max(DEFAULT.limits.lower[j] - stops.margin - x[j],
+                      x[j] - DEFAULT.limits.upper[j] - stops.margin)
+            power -= stops.damping[j] * pen * x[2 + j] ** 2
     # finite-difference rounding scales with the largest terms (accelerations
     # reach 1e4 rad/s^2 in these states); a Coriolis error would be ~0.1 W
     assert de_dt == pytest.approx(power, abs=1e-7 * np.abs(terms).sum() + 1e-9)

@@ -12,24 +12,20 @@ digital controller applies it). Two forms, the same method:
   floats (``arm_constants``), so the same function runs as plain Python or,
   when numba is installed, compiled by numba.
 
-Speed of one 1 ms step of the 2-DOF arm, substeps 1, on the project's 2-core
-machine (``python tools/sim_speed.py``, a PD controller in the loop): the
-fused kernel in plain Python ~15 us (real-time factor ~65); the same kernel
-compiled by numba ~3 us, most of it the call from Python (argument unboxing),
-real-time factor ~345. Inside the joint_sim node at 1 kHz the step is 3-8 %
-of the node's CPU either way; publishing the states costs the rest.
+Speed: ``python tools/sim_speed.py`` measures both forms (README, Benchmarks);
+compiled, most of a step is the call from Python (argument unboxing).
 
 JIT (optional): ``VSA_ARM_JIT=auto`` (default) uses numba when it can be
 imported, ``VSA_ARM_JIT=off`` (or 0) never does; ``make_arm_stepper(plant,
 jit=...)`` overrides both. The kernel is compiled once per process for one
 signature (float tuples) with ``cache=True``: the first process compiles
-(~1.5 s) and writes the machine code next to this file in __pycache__ (or,
-where that is read-only, to numba's per-user cache directory); later ones
-load it (~0.4 s, plus ~0.35 s to import numba). The compile happens when the
+and writes the machine code next to this file in __pycache__ (or, where
+that is read-only, to numba's per-user cache directory); later ones load
+it (tools/sim_speed.py prints the time). The compile happens when the
 stepper is made (node start-up), never inside a control step. Any numba
 failure falls back to plain Python with a warning. Parameters are data, not
-compile-time constants: a new plant (e.g. contact switched on at run time)
-does not recompile.
+compile-time constants: a new plant (a payload dropped on the arm, contact
+switched on at run time) does not recompile.
 """
 
 import functools
@@ -58,16 +54,21 @@ def rk4_step(f, t, x, dt, substeps=1):
 
 
 def arm_constants(plant: ArmPlant) -> tuple:
-    """The 22 floats ``arm_rk4_kernel`` needs, in its order (see its unpacking)."""
-    k = lumped_constants(plant.params)
+    """The 30 floats ``arm_rk4_kernel`` needs, in its order (see its unpacking).
+
+    The payload, contact and end stops are data here, not compiled code: a
+    new plant (another payload, contact switched on) never recompiles.
+    """
+    k = lumped_constants(plant.params, plant.payload)
     inv_jm = 1.0 / k['jm']
-    contact = plant.contact
+    contact, stops = plant.contact, plant.end_stops
     return tuple(float(v) for v in (
         k['a'], k['b'], k['c'], k['rs'], k['rj'],
         k['alpha'], k['beta'], k['delta'], k['g1'], k['g2'],
         k['l1'], k['l2'], k['d1'], k['d2'],
         inv_jm, k['dm'] * inv_jm, k['rs'] * inv_jm, plant.torque_limit,
-        1.0 if contact.enabled else 0.0, contact.height, contact.stiffness, contact.damping))
+        1.0 if contact.enabled else 0.0, contact.height, contact.stiffness, contact.damping,
+        *plant.stop_positions, *stops.stiffness, *stops.damping))
 
 
 def arm_rk4_kernel(x, u, dt, substeps, k):
@@ -84,7 +85,8 @@ def arm_rk4_kernel(x, u, dt, substeps, k):
     ...)`` to rounding.
     """
     a, b, c, rs, rj, alpha, beta, delta, g1, g2, l1, l2, d1, d2, \
-        inv_jm, dm_j, rs_j, lim, contact_on, h_c, k_c, c_c = k
+        inv_jm, dm_j, rs_j, lim, contact_on, h_c, k_c, c_c, \
+        lo1, hi1, lo2, hi2, ks1, ks2, cs1, cs2 = k
     # dm_j: motor damping / J [1/s]; rs_j: Rs / J [1/(kg m)]
     m1, m2, m3, m4, e1, e2 = u
     # saturated motor torque / J  [rad/s^2]
@@ -120,6 +122,14 @@ def arm_rk4_kernel(x, u, dt, substeps, k):
             hh = beta * s2
             r1 = rj * (f1 - f2) + e1 - d1 * W1 + hh * W2 * (W1 + W1 + W2) - g1 * s1 - g2 * s12
             r2 = rj * (f3 - f4) + e2 - d2 * W2 - hh * W1 * W1 - g2 * s12
+            if Q1 < lo1:
+                r1 += max((lo1 - Q1) * (ks1 - cs1 * W1), 0.0)
+            elif Q1 > hi1:
+                r1 -= max((Q1 - hi1) * (ks1 + cs1 * W1), 0.0)
+            if Q2 < lo2:
+                r2 += max((lo2 - Q2) * (ks2 - cs2 * W2), 0.0)
+            elif Q2 > hi2:
+                r2 -= max((Q2 - hi2) * (ks2 + cs2 * W2), 0.0)
             if contact_on:
                 depth = h_c + l1 * cos(Q1) + l2 * cos(Q1 + Q2)
                 if depth > 0.0:
@@ -189,7 +199,7 @@ def jit_kernel():
         return None
     f8 = nt.float64
     signature = nt.UniTuple(f8, 12)(nt.UniTuple(f8, 12), nt.UniTuple(f8, 6), f8, nt.int64,
-                                    nt.UniTuple(f8, 22))
+                                    nt.UniTuple(f8, 30))
     try:
         try:
             return numba.njit(signature, cache=True)(arm_rk4_kernel)
@@ -256,12 +266,25 @@ class Simulation:
             raise ValueError(f'dt must be > 0 s, got {dt}')
         if int(substeps) != substeps or substeps < 1:
             raise ValueError(f'substeps must be an integer >= 1, got {substeps}')
-        self.plant = plant
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.x0 = tuple(x0) if x0 is not None else initial_state()
-        self._step = make_arm_stepper(plant, jit)   # jit: see make_arm_stepper
+        self._jit = jit                  # see make_arm_stepper
+        self.set_plant(plant)
         self.reset()
+
+    def set_plant(self, plant: ArmPlant):
+        """Step ``plant`` from now on (state and time kept); no recompilation."""
+        self.plant = plant
+        self._step = make_arm_stepper(plant, self._jit)
+
+    def set_payload(self, payload):
+        """Point masses [kg] (upper-arm tip, forearm tip) from the next step on.
+
+        The masses attach moving with their link (q' is kept), as a weight
+        released onto an arm at rest.
+        """
+        self.set_plant(self.plant.with_payload(payload))
 
     def reset(self, x0=None):
         """Back to x0 (or the constructor's initial state); the step count restarts."""

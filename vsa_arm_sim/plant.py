@@ -1,16 +1,28 @@
 """The 2-DOF antagonistic VSA arm as an ODE x' = f(t, x, u) (pure, no rclpy).
 
-Physics of DESIGN.md section 2 (paper section II, eqs. 1-12, extended from the
+Physics of the design doc, section 2 (paper section II, eqs. 1-12, extended from the
 paper's single shoulder to the whole planar arm):
 
 * links: planar 2-link rigid-body dynamics in the vertical plane,
-  M(q) q'' + C(q, q') q' + D q' + G(q) = tau_E + tau_ext + J_c^T F_contact
+  M(q) q'' + C(q, q') q' + D q' + G(q) = tau_E + tau_ext + tau_stop + J_c^T F_contact
   (eq. 11 for two joints; q = 0 hangs straight down, the elbow angle is
   relative to the upper arm; G is model.gravity_torques);
+* payload: point masses [kg] at the upper-arm tip (the elbow, upper_arm.length
+  from the shoulder) and at the forearm tip (forearm.length from the elbow).
+  They enter M(q), C(q, q') and G(q) through the lumped constants
+  (lumped_constants), so inertia and gravity change together, as when the
+  impact experiment (paper section IV.B) releases a real weight;
 * motors: J theta_i'' + D_m theta_i' = sat(tau_M,i) - Rs F_i (eq. 11, with the
   paper's damping typo fixed), J = actuator.motor_inertia (output shaft);
 * springs: eq. 1 with the slack extension of model.spring_force (a tendon
   pulls, never pushes), stretches eqs. 3-4, joint torque eq. 8;
+* end stops (EndStopParams): per joint at model.limits.lower - margin and
+  model.limits.upper + margin, a stiff spring-damper on the penetration p
+  (rad past the stop) that only pushes: tau_stop = max(0, p (k + c p')),
+  the damper scaled by p (Hunt-Crossley) so the torque starts from zero at
+  contact. A runaway ends at a stop, as on the rig; the state is never
+  clamped. The elbow stop acts between the links, so it enters the elbow's
+  equation only;
 * contact (optional): a frictionless horizontal surface at height y = h under
   the tip, a spring-damper that only pushes, with the damper scaled by the
   penetration (Hunt-Crossley, linear spring): F_y = max(0, d (k + c d')) for
@@ -33,11 +45,12 @@ the independent reference in the tests.
 """
 
 from collections import namedtuple
-from dataclasses import dataclass
 import functools
 import math
 
 from vsa_arm_control.model import ArmParams, JOINTS, MOTORS
+from .plant_params import NO_PAYLOAD, ContactParams, EndStopParams, lumped_constants, \
+    payload_tuple
 
 STATE_NAMES = ('q_shoulder', 'q_elbow', 'dq_shoulder', 'dq_elbow',
                'theta_shoulder_m1', 'theta_shoulder_m2', 'theta_elbow_m1', 'theta_elbow_m2',
@@ -63,31 +76,8 @@ PlantOutputs = namedtuple('PlantOutputs', [
     'stiffness',       # (2,) K = -d tau_E/dq per joint (eq. 12 when both taut) [N m/rad]
     'contact_force',   # (2,) (F_x, F_y) on the tip from the surface [N]
     'tip_position',    # (2,) (x, y) of the tip, shoulder at the origin [m]
+    'stop_torque',     # (2,) torque of the end stops on each joint [N m]
 ])
-
-
-@dataclass(frozen=True)
-class ContactParams:
-    """A stiff frictionless floor under the tip (the paper's collision experiment)."""
-
-    enabled: bool = False
-    height: float = -0.5        # m, surface height y, shoulder axis at 0, up positive
-    stiffness: float = 1.0e4    # N/m, normal spring k
-    damping: float = 1.0e4      # N s/m^2, Hunt-Crossley c: damper force c d d'
-                                #   (restitution ~0.67 at 0.5 m/s)
-
-    def validation_errors(self) -> list:
-        """Problems as 'contact.field: reason' strings (empty when fine)."""
-        errors = []
-        for name, positive in (('height', None), ('stiffness', True), ('damping', False)):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                errors.append(f'contact.{name}: must be a finite number, got {value!r}')
-            elif positive is True and value <= 0.0:
-                errors.append(f'contact.{name}: must be > 0, got {value}')
-            elif positive is False and value < 0.0:
-                errors.append(f'contact.{name}: must be >= 0, got {value}')
-        return errors
 
 
 def initial_state(joint_positions=(0.0, 0.0), motor_positions=(0.0, 0.0, 0.0, 0.0),
@@ -107,25 +97,34 @@ class ArmPlant:
 
     Build once (constants are folded in), then call ``derivatives`` (the
     generic f(t, x, u)) or hand ``accelerations`` to the fused stepper in
-    vsa_arm_sim.integrator.
+    vsa_arm_sim.integrator. ``payload``: point masses [kg] at the upper-arm
+    tip and the forearm tip; ``with_payload`` gives the same plant with other
+    masses.
     """
 
-    def __init__(self, params: ArmParams = None, contact: ContactParams = None):
+    def __init__(self, params: ArmParams = None, contact: ContactParams = None,
+                 end_stops: EndStopParams = None, payload=NO_PAYLOAD):
         self.params = params = params if params is not None else ArmParams()
         self.contact = contact = contact if contact is not None else ContactParams()
+        self.end_stops = end_stops = end_stops if end_stops is not None else EndStopParams()
+        self.payload = payload = payload_tuple(payload)
         params.validate()
-        problems = contact.validation_errors()
+        problems = contact.validation_errors() + end_stops.validation_errors()
         if problems:
             raise ValueError('; '.join(problems))
-        fo = params.forearm
-        # M22 = I2 + m2 c2^2 is the forearm inertia about the elbow; a massless,
-        # inertialess forearm makes M(q) singular.
-        if fo.inertia + fo.mass * fo.com ** 2 <= 0.0:
+        # M22 = I2 + m2 c2^2 (+ tip payload l2^2) is the forearm inertia about the
+        # elbow; a massless, inertialess forearm makes M(q) singular.
+        if lumped_constants(params, payload)['delta'] <= 0.0:
             raise ValueError('forearm: inertia + mass * com^2 must be > 0 for the simulator')
         self.torque_limit = params.actuator.motor_torque_limit
-        self.accelerations = _make_accelerations(params, contact)
-        self._outputs = _make_outputs(params, contact)
-        self._energy = _make_energy(params, contact)
+        self.stop_positions = end_stops.positions(params)
+        self.accelerations = _make_accelerations(self)
+        self._outputs = _make_outputs(self)
+        self._energy = _make_energy(self)
+
+    def with_payload(self, payload) -> 'ArmPlant':
+        """This plant with point masses ``payload`` [kg] (upper-arm tip, forearm tip)."""
+        return ArmPlant(self.params, self.contact, self.end_stops, payload)
 
     def saturate(self, motor_torques):
         """Commanded motor torques clipped to +- actuator.motor_torque_limit [N m]."""
@@ -142,11 +141,11 @@ class ArmPlant:
         return (x[2], x[3], a[0], a[1], x[8], x[9], x[10], x[11], a[2], a[3], a[4], a[5])
 
     def outputs(self, x) -> PlantOutputs:
-        """Spring torques, tensions, actual stiffness, contact force, tip position."""
+        """Spring torques, tensions, actual stiffness, contact force, tip position, stop torques."""
         return self._outputs(*x)
 
     def energy(self, x) -> float:
-        """Total mechanical energy [J]: kinetic + gravity + springs + contact spring.
+        """Total mechanical energy [J]: kinetic + gravity + springs + stop and contact springs.
 
         Gravity potential is zero hanging straight down; a spring stores zero
         when fully slack.
@@ -155,47 +154,35 @@ class ArmPlant:
 
 
 @functools.lru_cache(maxsize=32)
-def _plant(params, contact):
-    return ArmPlant(params, contact)
+def _plant(params, contact, end_stops, payload):
+    return ArmPlant(params, contact, end_stops, payload)
 
 
-def derivatives(t, x, u, params: ArmParams = None, contact: ContactParams = None):
+def derivatives(t, x, u, params: ArmParams = None, contact: ContactParams = None,
+                end_stops: EndStopParams = None, payload=NO_PAYLOAD):
     """f(t, x, u, params): the state derivative as a 12-tuple (functional form).
 
-    Equivalent to ArmPlant(params, contact).derivatives(t, x, u); the compiled
-    plant is cached per (params, contact).
+    Equivalent to ArmPlant(params, contact, end_stops, payload).derivatives(t,
+    x, u); the compiled plant is cached per argument set.
     """
-    return _plant(params or ArmParams(), contact or ContactParams()).derivatives(t, x, u)
+    return _plant(params or ArmParams(), contact or ContactParams(),
+                  end_stops or EndStopParams(), tuple(payload)).derivatives(t, x, u)
 
 
 # --- compiled closures (constants bound once; plain floats for speed) --------
 
-def lumped_constants(params: ArmParams) -> dict:
-    """The scalars the equations use: spring fit, radii, lumped M(q) and G(q) terms."""
-    s, act, up, fo = params.spring, params.actuator, params.upper_arm, params.forearm
-    return dict(
-        a=s.a, b=s.b, c=s.c, rs=act.motor_pulley_radius, rj=act.joint_pulley_radius,
-        # M(q) = [[alpha + 2 beta cos q2, delta + beta cos q2], [., delta]]
-        alpha=up.inertia + up.mass * up.com ** 2 + fo.inertia + fo.mass * (
-            up.length ** 2 + fo.com ** 2),
-        beta=fo.mass * up.length * fo.com,
-        delta=fo.inertia + fo.mass * fo.com ** 2,
-        # G1 = g1 sin q1 + g2 sin(q1 + q2), G2 = g2 sin(q1 + q2)
-        g1=params.gravity * (up.mass * up.com + fo.mass * up.length),
-        g2=params.gravity * fo.mass * fo.com,
-        l1=up.length, l2=fo.length, d1=up.damping, d2=fo.damping,
-        jm=act.motor_inertia, dm=act.motor_damping)
-
-
-def _make_accelerations(params, contact):
-    k = lumped_constants(params)
+def _make_accelerations(plant):
+    k = lumped_constants(plant.params, plant.payload)
     a, b, c, rs, rj = k['a'], k['b'], k['c'], k['rs'], k['rj']
     alpha, beta, delta, g1, g2 = k['alpha'], k['beta'], k['delta'], k['g1'], k['g2']
     l1, l2, d1, d2, dm = k['l1'], k['l2'], k['d1'], k['d2'], k['dm']
     inv_jm = 1.0 / k['jm']
     sin, cos = math.sin, math.cos
+    contact = plant.contact
     contact_on = bool(contact.enabled)
     h_c, k_c, c_c = contact.height, contact.stiffness, contact.damping
+    lo1, hi1, lo2, hi2 = plant.stop_positions
+    (ks1, ks2), (cs1, cs2) = plant.end_stops.stiffness, plant.end_stops.damping
 
     def accelerations(q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4,
                       u1, u2, u3, u4, e1, e2):
@@ -223,6 +210,15 @@ def _make_accelerations(params, contact):
         hh = beta * s2
         r1 = rj * (f1 - f2) + e1 - d1 * w1 + hh * w2 * (w1 + w1 + w2) - g1 * s1 - g2 * s12
         r2 = rj * (f3 - f4) + e2 - d2 * w2 - hh * w1 * w1 - g2 * s12
+        # End stops: p (k + c p') on the penetration p, pushing only.
+        if q1 < lo1:
+            r1 += max((lo1 - q1) * (ks1 - cs1 * w1), 0.0)
+        elif q1 > hi1:
+            r1 -= max((q1 - hi1) * (ks1 + cs1 * w1), 0.0)
+        if q2 < lo2:
+            r2 += max((lo2 - q2) * (ks2 - cs2 * w2), 0.0)
+        elif q2 > hi2:
+            r2 -= max((q2 - hi2) * (ks2 + cs2 * w2), 0.0)
         if contact_on:
             c1 = cos(q1)
             c12 = cos(q1 + q2)
@@ -249,12 +245,24 @@ def _make_accelerations(params, contact):
     return accelerations
 
 
-def _make_outputs(params, contact):
-    k = lumped_constants(params)
+def _stop_torque(q, w, lower, upper, k, c):
+    """Torque [N m] of one joint's end stops at angle q [rad], rate w [rad/s]."""
+    if q < lower:
+        return max((lower - q) * (k - c * w), 0.0)
+    if q > upper:
+        return -max((q - upper) * (k + c * w), 0.0)
+    return 0.0
+
+
+def _make_outputs(plant):
+    k = lumped_constants(plant.params, plant.payload)
     a, b, c, rs, rj, l1, l2 = k['a'], k['b'], k['c'], k['rs'], k['rj'], k['l1'], k['l2']
     slack_end = -c / b
+    contact = plant.contact
     contact_on = bool(contact.enabled)
     h_c, k_c, c_c = contact.height, contact.stiffness, contact.damping
+    lo1, hi1, lo2, hi2 = plant.stop_positions
+    (ks1, ks2), (cs1, cs2) = plant.end_stops.stiffness, plant.end_stops.damping
 
     def force(dl):
         return (a * dl + b) * dl + c if dl >= 0.0 else max(c + b * dl, 0.0)
@@ -280,17 +288,22 @@ def _make_outputs(params, contact):
             tension=f,
             stiffness=(rj * rj * (s[0] + s[1]), rj * rj * (s[2] + s[3])),
             contact_force=(0.0, fy),
-            tip_position=tip)
+            tip_position=tip,
+            stop_torque=(_stop_torque(q1, w1, lo1, hi1, ks1, cs1),
+                         _stop_torque(q2, w2, lo2, hi2, ks2, cs2)))
 
     return outputs
 
 
-def _make_energy(params, contact):
-    k = lumped_constants(params)
+def _make_energy(plant):
+    k = lumped_constants(plant.params, plant.payload)
     a, b, c, rs, rj = k['a'], k['b'], k['c'], k['rs'], k['rj']
     alpha, beta, delta, g1, g2 = k['alpha'], k['beta'], k['delta'], k['g1'], k['g2']
     l1, l2, jm = k['l1'], k['l2'], k['jm']
     slack_end = -c / b
+    contact = plant.contact
+    lo1, hi1, lo2, hi2 = plant.stop_positions
+    ks1, ks2 = plant.end_stops.stiffness
 
     def spring_energy(dl):
         # integral of F from the fully slack stretch -c/b up to dl
@@ -298,6 +311,10 @@ def _make_energy(params, contact):
             return 0.0
         e = c * dl + 0.5 * b * dl * dl + 0.5 * c * c / b
         return e + a * dl ** 3 / 3.0 if dl > 0.0 else e
+
+    def stop_energy(q, lower, upper, k_stop):
+        p = lower - q if q < lower else q - upper if q > upper else 0.0
+        return 0.5 * k_stop * p * p
 
     def energy(q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4):
         c2 = math.cos(q2)
@@ -308,17 +325,18 @@ def _make_energy(params, contact):
         gravity = g1 * (1.0 - c1) + g2 * (1.0 - c12)
         springs = sum(spring_energy(dl) for dl in (
             rs * t1 - rj * q1, rs * t2 + rj * q1, rs * t3 - rj * q2, rs * t4 + rj * q2))
+        stops = stop_energy(q1, lo1, hi1, ks1) + stop_energy(q2, lo2, hi2, ks2)
         surface = 0.0
         if contact.enabled:
             depth = contact.height + l1 * c1 + l2 * c12
             if depth > 0.0:
                 surface = 0.5 * contact.stiffness * depth * depth
-        return kinetic + gravity + springs + surface
+        return kinetic + gravity + springs + stops + surface
 
     return energy
 
 
-__all__ = ['ArmPlant', 'ContactParams', 'PlantOutputs', 'derivatives', 'initial_state',
-           'lumped_constants',
+__all__ = ['ArmPlant', 'ContactParams', 'EndStopParams', 'PlantOutputs', 'derivatives',
+           'initial_state', 'lumped_constants', 'payload_tuple', 'NO_PAYLOAD',
            'JOINTS', 'MOTORS', 'STATE_NAMES', 'STATE_SIZE', 'INPUT_SIZE', 'Q', 'DQ', 'THETA',
            'DTHETA', 'U_MOTOR', 'U_EXTERNAL', 'JOINT_OF_MOTOR']
