@@ -1,0 +1,199 @@
+"""Collision detection on the external-torque estimate and the reaction to it (pure, no rclpy).
+
+Input: the external torque per joint [N m], e.g. the residual of
+vsa_arm_control.estimation.MomentumObserver, sampled at times t [s].
+
+Detection, per joint: |tau_ext| above ``threshold`` for at least ``debounce``
+seconds without a break is a collision. One event is emitted per collision
+(the joint, its torque, the time, the reaction); then the monitor is
+*collided* and emits nothing until it re-arms:
+* on request (``rearm()``), or
+* by itself once every joint stayed below ``release_threshold`` (hysteresis:
+  lower than the threshold) for ``release_time`` seconds; release_time 0
+  means on request only (the usual choice with reaction ``halt``).
+
+Reaction, from the event until the monitor re-arms (``reaction``, and
+``apply`` to turn it into commands):
+* ``none``: detection only, the commands pass unchanged;
+* ``soften``: every joint drops to the softest feasible stiffness (the caller
+  passes it, e.g. the lower end of the decoupler's feasible interval), the
+  position commands stay;
+* ``hold``: the position commands freeze at the measured position of the
+  event (the arm stops pushing into the obstacle), stiffness unchanged;
+* ``halt``: stop: the caller zeroes the motors / quick-stops the drives.
+
+Times only move forward; a time earlier than the last one (a restarted
+clock) restarts the debounce and release timers.
+"""
+
+from collections import namedtuple
+from dataclasses import dataclass
+import math
+
+from .model import JOINTS
+
+REACTIONS = ('none', 'soften', 'hold', 'halt')
+ARMED, COLLIDED = 'armed', 'collided'
+# Durations compare with this slack [s], so that 1 ms samples meet a 5 ms debounce on
+# the 5th sample despite rounding in t.
+_TIME_SLACK = 1e-9
+
+CollisionEvent = namedtuple('CollisionEvent', [
+    'joint',      # name of the joint that detected it
+    'index',      # its index in the joints
+    'torque',     # its external torque estimate at detection [N m] (signed)
+    'time',       # t of detection [s]
+    'reaction',   # the reaction now in force (one of REACTIONS)
+])
+
+Reaction = namedtuple('Reaction', [
+    'kind',           # one of REACTIONS ('none' also while armed)
+    'hold_position',  # joint angles to hold [rad] (kind 'hold'), else None
+])
+
+NO_REACTION = Reaction('none', None)
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """Thresholds per joint (JOINTS order), timing and the reaction."""
+
+    threshold: tuple = (1.0, 0.5)      # N m, |tau_ext| above this is a collision
+    release_threshold: tuple = None    # N m, "released" below this; None = half the threshold
+    debounce: float = 0.005            # s the torque must stay above the threshold
+    release_time: float = 0.5          # s below release_threshold to re-arm; 0 = on request only
+    reaction: str = 'soften'           # one of REACTIONS
+
+    def release(self) -> tuple:
+        """The release thresholds [N m] (the default: half of each threshold)."""
+        if self.release_threshold is None:
+            return tuple(0.5 * float(v) for v in self.threshold)
+        return tuple(float(v) for v in self.release_threshold)
+
+    def validation_errors(self, joints=JOINTS) -> list:
+        """Problems as 'field: reason' strings (empty when fine)."""
+        errors = []
+        n = len(joints)
+        for name, values in (('threshold', self.threshold),
+                             ('release_threshold', self.release_threshold)):
+            if values is None and name == 'release_threshold':
+                continue
+            values = list(values) if isinstance(values, (tuple, list)) else None
+            if values is None or len(values) != n:
+                errors.append(f'{name}: must be {n} torques [N m] ({", ".join(joints)})')
+            elif not all(_real(v) and math.isfinite(v) and v > 0.0 for v in values):
+                errors.append(f'{name}: must be finite and > 0 N m, got {values}')
+        if not errors and not all(r <= t for r, t in zip(self.release(), self.threshold)):
+            errors.append(f'release_threshold: must not exceed the threshold '
+                          f'{list(self.threshold)} N m, got {list(self.release())}')
+        for name in ('debounce', 'release_time'):
+            v = getattr(self, name)
+            if not (_real(v) and math.isfinite(v) and v >= 0.0):
+                errors.append(f'{name}: must be a finite time >= 0 s, got {v!r}')
+        if self.reaction not in REACTIONS:
+            errors.append(f'reaction: must be one of {", ".join(REACTIONS)}; '
+                          f'got {self.reaction!r}')
+        return errors
+
+
+def _real(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+class CollisionMonitor:
+    """Detection state machine (armed -> collided -> armed) and the reaction in force."""
+
+    def __init__(self, config: CollisionConfig = CollisionConfig(), joints=JOINTS):
+        problems = config.validation_errors(joints)
+        if problems:
+            raise ValueError('; '.join(problems))
+        self.config = config
+        self.joints = tuple(joints)
+        self._threshold = tuple(float(v) for v in config.threshold)
+        self._release = config.release()
+        self.reset()
+
+    def reset(self):
+        """Armed, no reaction, timers cleared, no event."""
+        self.state = ARMED
+        self.event = None                          # the last event (kept after re-arming)
+        self.reaction = NO_REACTION
+        self._above_since = [None] * len(self.joints)
+        self._below_since = None
+        self._last_t = None
+
+    def rearm(self):
+        """Re-arm on request: the reaction ends and the next collision gives a new event."""
+        self.state = ARMED
+        self.reaction = NO_REACTION
+        self._above_since = [None] * len(self.joints)
+        self._below_since = None
+
+    def update(self, t: float, external_torque, q=None):
+        """One sample at time t [s]: torques [N m] per joint, measured q [rad] (for ``hold``).
+
+        Returns the CollisionEvent when a collision is detected at this
+        sample, else None. Raises ValueError for non-finite torques (a broken
+        estimate must not look like "no collision").
+        """
+        tau = tuple(float(v) for v in external_torque)
+        if len(tau) != len(self.joints) or not all(math.isfinite(v) for v in tau):
+            raise ValueError(f'external_torque: must be {len(self.joints)} finite torques [N m], '
+                             f'got {list(external_torque)}')
+        if self._last_t is not None and t < self._last_t:    # clock restarted
+            self._above_since = [None] * len(self.joints)
+            self._below_since = None
+        self._last_t = t
+        if self.state == ARMED:
+            return self._detect(t, tau, q)
+        self._watch_release(t, tau)
+        return None
+
+    def _detect(self, t, tau, q):
+        config = self.config
+        candidate, worst = None, 0.0
+        for j, (v, limit) in enumerate(zip(tau, self._threshold)):
+            if abs(v) <= limit:
+                self._above_since[j] = None
+                continue
+            if self._above_since[j] is None:
+                self._above_since[j] = t
+            if t - self._above_since[j] >= config.debounce - _TIME_SLACK and abs(v) / limit > worst:
+                candidate, worst = j, abs(v) / limit
+        if candidate is None:
+            return None
+        if config.reaction == 'hold' and q is None:
+            raise ValueError('q: the measured joint angles are needed for the hold reaction')
+        self.state = COLLIDED
+        self._below_since = None
+        hold = tuple(float(v) for v in q) if config.reaction == 'hold' else None
+        self.reaction = Reaction(config.reaction, hold)
+        self.event = CollisionEvent(self.joints[candidate], candidate, tau[candidate], t,
+                                    config.reaction)
+        return self.event
+
+    def _watch_release(self, t, tau):
+        if self.config.release_time <= 0.0:
+            return
+        if any(abs(v) >= r for v, r in zip(tau, self._release)):
+            self._below_since = None
+            return
+        if self._below_since is None:
+            self._below_since = t
+        if t - self._below_since >= self.config.release_time - _TIME_SLACK:
+            self.rearm()
+
+    def apply(self, q_command, stiffness_command, stiffness_min):
+        """Commands with the reaction in force: (q [rad], K [N m/rad], halt: bool).
+
+        ``stiffness_min``: the softest feasible stiffness per joint now (e.g.
+        the lower end of the decoupler's feasible interval) [N m/rad].
+        """
+        kind = self.reaction.kind
+        q = tuple(q_command)
+        k = tuple(stiffness_command)
+        if kind == 'soften':
+            k = tuple(stiffness_min)
+        elif kind == 'hold':
+            q = self.reaction.hold_position
+        return q, k, kind == 'halt'
