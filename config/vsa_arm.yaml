@@ -134,9 +134,9 @@
 
 /vsa_arm/joint_sim:
   ros__parameters:
-    rate: 1000.0                    # Hz, simulation steps per second (each advances 1/rate s)
+    step_rate: 1000.0               # Hz, simulation steps per second (each advances 1/step_rate s)
     substeps: 1                     # RK4 sub-steps per step (4 for a stiff contact)
-    command_timeout: 0.25           # s, older motor_command -> zero torque (free-running only)
+    motor_command_timeout: 0.25     # s, older motor_command -> zero torque (free-running only)
     lockstep: false                 # true: step once per full set of motor commands
     lockstep_republish_period: 0.2  # s, lockstep: republish the unchanged state when stalled
     publish_clock: false            # publish /clock and stamp with simulated time
@@ -148,3 +148,10 @@
       height: -0.5                  # m, floor y; shoulder axis at 0, hanging tip at -0.55
       stiffness: 10000.0            # N/m
       damping: 10000.0              # N s/m^2, Hunt-Crossley: damper force = c depth depth_rate
+    end_stops:                      # mechanical stops at model.limits -/+ margin (ASSUMPTION values)
+      margin: 0.1                   # rad beyond the software limits
+      stiffness: [10000.0, 1000.0]  # N m/rad (shoulder, elbow): sqrt(k/M) dt = 0.52 / 0.67 at 1 ms
+      damping: [600.0, 60.0]        # N m s/rad^2, Hunt-Crossley p (k + c p'): 30 rad/s -> 2.3 deg past
+    max_motor_effort: 60.0          # N m, larger |motor_command effort| is refused (plant saturates at 6)
+    max_external_torque: 50.0       # N m per joint, larger |external_torque| is refused
+    max_payload: 5.0                # kg per point mass on the payload topic

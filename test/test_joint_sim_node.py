@@ -1,30 +1,44 @@
 """The joint_sim node, spun in-process (vsa_arm_sim.joint_sim_node).
 
 Pins: every simulation step publishes joint_states, motor_states,
-joint_stiffness, spring_tension (and /clock), stamped exactly 1/rate apart;
-in lockstep, constant motor torques reproduce the offline plant run to
-rounding; commands merge by motor name, saturate, and time out to zero torque;
-external_torque deflects the joint; bad input is rejected while the last good
-command stays; ~/reset restores the initial state; runtime parameters are
-validated (bad values rejected with a reason); contact_force appears when the
-contact is enabled; a stalled lockstep sim republishes its unchanged state.
+joint_stiffness, spring_tension (and /clock), stamped exactly 1/step_rate
+apart; in lockstep, constant motor torques, an external torque and a payload
+reproduce the offline plant run to rounding, and joint_sim/status reports the
+payload; commands merge by motor name, saturate, and time out to zero torque
+after motor_command_timeout; external_torque deflects the joint; bad input
+(non-finite, out of range, wrong names or lengths) and malformed bytes on
+every subscription are refused with a warning naming the topic while the
+last good input stays and the node keeps stepping; a diverging plant stops,
+reports ``fault`` and publishes the held state until ~/reset; ~/reset
+restores the initial state; runtime parameters are validated (bad values
+rejected with a reason); contact_force appears when the contact is enabled;
+a stalled lockstep sim republishes its unchanged state; the installed params
+file's joint_sim section is exactly the schema's defaults.
 """
 
 import math
 
 import numpy as np
 import pytest
+import yaml
+from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from vsa_arm_control import config
 from vsa_arm_control.model import ArmParams, MOTORS
 from vsa_arm_control.ros_common import float_array, joint_state
 from vsa_arm_sim.integrator import Simulation
-from vsa_arm_sim.joint_sim_node import JointSimNode
+from vsa_arm_sim.joint_sim_node import STATUS_FIELDS, JointSimNode
 from vsa_arm_sim.plant import ArmPlant, initial_state
+from vsa_arm_sim.sim_core import JOINT_SIM_SCHEMA
+
+# A serialized message whose header claims a sequence longer than the bytes
+MALFORMED = b'\x00\x03\x00\x00' + b'\xff' * 40
 
 FQN = '/vsa_arm/joint_sim'
 THETA0 = [0.7, 0.75, 0.6, 0.65]
@@ -44,7 +58,7 @@ def stamp_ns(msg):
 def listen_all(probe):
     topics = {'joint_states': JointState, 'motor_states': JointState,
               'joint_stiffness': Float64MultiArray, 'spring_tension': Float64MultiArray,
-              'contact_force': Float64MultiArray}
+              'contact_force': Float64MultiArray, 'joint_sim/status': Float64MultiArray}
     return {t: probe.listen(t, m, depth=1000) for t, m in topics.items()}
 
 
@@ -79,10 +93,15 @@ def test_lockstep_matches_offline_plant(ros):
     probe = ros.probe()
     got = listen_all(probe)
     pubs = {m: probe.create_publisher(JointState, 'motor_command', 10) for m in MOTORS}
+    payload = (0.3, 0.5)
     ext_pub = probe.publisher('external_torque', Float64MultiArray)
+    payload_pub = probe.publisher('payload', Float64MultiArray)
     ros.wait_for_subscribers(ext_pub)
+    ros.wait_for_subscribers(payload_pub)
     ext_pub.publish(float_array(external))
-    assert ros.spin_until(lambda: sim_node._external == external, 10.0)
+    payload_pub.publish(float_array(payload))
+    assert ros.spin_until(lambda: sim_node.core.external == external
+                          and sim_node.core.sim.plant.payload == payload, 10.0)
     answered = set()
 
     def answer(msg):
@@ -105,7 +124,8 @@ def test_lockstep_matches_offline_plant(ros):
     assert ros.spin_until(done, 60.0)
     assert stamp_ns(got['motor_states'][-1]) == 200_000_000
 
-    offline = Simulation(ArmPlant(ArmParams()), 1e-3, 2, initial_state(Q0, THETA0))
+    offline = Simulation(ArmPlant(ArmParams(), payload=payload), 1e-3, 2,
+                         initial_state(Q0, THETA0))
     x = offline.run(tuple(torques[m] for m in MOTORS) + external, 200)
     joints, motors = got['joint_states'][-1], got['motor_states'][-1]
     np.testing.assert_allclose(joints.position, x[0:2], rtol=0, atol=1e-12)
@@ -117,10 +137,13 @@ def test_lockstep_matches_offline_plant(ros):
     np.testing.assert_allclose(joints.effort, out.joint_torque, atol=1e-9)
     np.testing.assert_allclose(got['spring_tension'][-1].data, out.tension, atol=1e-9)
     np.testing.assert_allclose(got['joint_stiffness'][-1].data, out.stiffness, atol=1e-12)
+    status = got['joint_sim/status'][-1]
+    assert status.layout.dim[0].label == ','.join(STATUS_FIELDS)
+    assert list(status.data) == [*payload, *out.stop_torque, 0.0]
 
 
 def test_commands_merge_saturate_and_time_out(ros):
-    start(ros, command_timeout=0.05)
+    start(ros, motor_command_timeout=0.05)
     probe = ros.probe()
     got = listen_all(probe)
     command(probe, ros, {'shoulder_m1': 1.5})
@@ -131,31 +154,107 @@ def test_commands_merge_saturate_and_time_out(ros):
         return list(m.effort) if m else None
 
     assert ros.spin_until(lambda: effort() == [1.5, 0.0, 0.0, -6.0], 10.0)
-    # no fresh command: after command_timeout both drop to zero torque
+    # no fresh command: after motor_command_timeout both drop to zero torque
     assert ros.spin_until(lambda: effort() == [0.0, 0.0, 0.0, 0.0], 10.0)
     assert got['motor_states']
 
 
-def test_bad_commands_are_rejected_and_last_good_stays(ros):
-    start(ros, command_timeout=30.0)
+def rosout(probe):
+    qos = QoSProfile(depth=1000, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+    logs = []
+    probe.create_subscription(Log, '/rosout', lambda m: logs.append(m), qos)
+    return logs
+
+
+def test_bad_input_is_refused_and_last_good_stays(ros):
+    start(ros, motor_command_timeout=30.0)
     probe = ros.probe()
     listen_all(probe)
     pub = probe.publisher('motor_command', JointState)
     ros.wait_for_subscribers(pub)
     pub.publish(joint_state(['shoulder_m1'], effort=[1.0]))
     bad = [joint_state(['shoulder_m1'], effort=[math.nan]),
+           joint_state(['shoulder_m1'], effort=[1e308]),
            joint_state(['shoulder_m1'], effort=[2.0, 3.0]),
            joint_state(['wrist_m1'], effort=[2.0]),
            joint_state(['shoulder_m1', 'shoulder_m1'], effort=[2.0, 2.0])]
     for msg in bad:
         pub.publish(msg)
     ext = probe.publisher('external_torque', Float64MultiArray)
-    ext.publish(float_array([1.0]))
-    ext.publish(float_array([math.inf, 0.0]))
+    payload = probe.publisher('payload', Float64MultiArray)
+    ros.wait_for_subscribers(ext)
+    ros.wait_for_subscribers(payload)
+    for msg in ([1.0], [math.inf, 0.0], [1e308, 0.0]):
+        ext.publish(float_array(msg))
+    for msg in ([1.0], [-0.1, 0.0], [0.0, 1e308], [math.nan, 0.0]):
+        payload.publish(float_array(msg))
     pub.publish(joint_state(['elbow_m2'], effort=[0.5]))   # in order after the bad ones
     assert ros.spin_until(lambda: probe.latest('motor_states')
                           and list(probe.latest('motor_states').effort) == [1.0, 0.0, 0.0, 0.5],
                           10.0)
+    node = ros.nodes[0]
+    assert node.core.external == (0.0, 0.0) and node.core.sim.plant.payload == (0.0, 0.0)
+
+
+@pytest.mark.parametrize('lockstep', [False, True], ids=['free-running', 'lockstep'])
+def test_malformed_bytes_on_every_input_are_dropped_and_the_node_steps_on(ros, lockstep):
+    node = start(ros, lockstep=lockstep)
+    probe = ros.probe()
+    logs = rosout(probe)
+    got = listen_all(probe)
+    pubs = {topic: probe.publisher(topic, kind) for topic, kind in (
+        ('motor_command', JointState), ('external_torque', Float64MultiArray),
+        ('payload', Float64MultiArray))}
+    for pub in pubs.values():
+        ros.wait_for_subscribers(pub)
+    for pub in pubs.values():
+        pub.publish(MALFORMED)            # rclpy publishes bytes as a serialized message
+    pubs['payload'].publish(float_array([0.2, 0.0]))   # a good one after the bad ones
+
+    def warned(topic):
+        return any(m.name.endswith('joint_sim') and m.msg.startswith(f'{topic} rejected')
+                   and 'malformed' in m.msg for m in logs)
+
+    assert ros.spin_until(lambda: node.core.sim.plant.payload == (0.2, 0.0), 10.0)
+    assert ros.spin_until(lambda: all(warned(t) for t in pubs), 10.0), \
+        [m.msg for m in logs]
+    if lockstep:      # a full set of commands after the malformed one: one step
+        pubs['motor_command'].publish(joint_state(list(MOTORS), effort=[0.1] * 4))
+        assert ros.spin_until(lambda: got['joint_states']
+                              and stamp_ns(got['joint_states'][-1]) == 1_000_000, 10.0)
+    else:
+        n = len(got['joint_states'])
+        assert ros.spin_until(lambda: len(got['joint_states']) > n + 20, 10.0)  # still stepping
+    assert node.fault == ''
+
+
+def test_divergence_stops_the_plant_until_reset(ros):
+    """A floor far too stiff for the step: the plant stops, reports, holds; ~/reset restarts."""
+    node = start(ros, **{'initial.joint_positions': [0.5, 0.0], 'contact.enabled': True,
+                         'contact.height': -0.3, 'contact.stiffness': 1e9})
+    probe = ros.probe()
+    logs = rosout(probe)
+    got = listen_all(probe)
+    assert ros.spin_until(lambda: node.fault, 10.0)
+    assert 'plant stopped' in node.fault
+    n = len(got['joint_states'])
+    assert ros.spin_until(lambda: len(got['joint_states']) > n + 10, 10.0)   # still publishing
+    for msg in list(got['joint_states'])[-5:]:
+        assert list(msg.position) == pytest.approx([0.5, 0.0]) and list(msg.velocity) == [0, 0]
+    assert list(got['motor_states'][-1].velocity) == [0.0] * 4
+    assert ros.spin_until(lambda: any(m.msg == node.fault and m.level == Log.ERROR
+                                      for m in logs), 10.0)
+    assert ros.spin_until(lambda: got['joint_sim/status'], 10.0)
+    assert got['joint_sim/status'][-1].data[-1] == 1.0
+    # a softer floor, then ~/reset: running again
+    assert ros.set_parameters(FQN, {'contact.stiffness': 1e4})[0].successful
+    assert node.fault                       # a parameter change does not restart it
+    client = probe.create_client(Trigger, f'{FQN}/reset')
+    assert ros.spin_until(client.service_is_ready, 10.0)
+    future = client.call_async(Trigger.Request())
+    assert ros.spin_until(future.done, 10.0) and future.result().success
+    assert node.fault == ''
+    assert ros.spin_until(lambda: abs(probe.latest('joint_states').velocity[0]) > 1e-6, 10.0)
 
 
 def test_external_torque_deflects_joint(ros):
@@ -202,14 +301,18 @@ def test_runtime_parameters_are_validated(ros):
     start(ros)
     probe = ros.probe()
     got = listen_all(probe)
-    bad = {'substeps': 0, 'command_timeout': -1.0, 'contact.stiffness': -5.0,
-           'initial.joint_positions': [0.0], 'initial.motor_positions': [0.0, math.nan, 0.0, 0.0]}
-    for name, value in bad.items():
+    bad = [('substeps', 0), ('motor_command_timeout', -1.0), ('contact.stiffness', -5.0),
+           ('initial.joint_positions', [0.0]),
+           ('initial.motor_positions', [0.0, math.nan, 0.0, 0.0]),
+           ('end_stops.stiffness', [1e4, 0.0]), ('max_payload', -1.0),
+           ('max_motor_effort', 5.0),                     # below the 6 N m motor limit
+           ('initial.joint_positions', [2.5, 0.0])]       # beyond the end stop
+    for name, value in bad:
         result = ros.set_parameters(FQN, {name: value})[0]
         assert not result.successful, name
-        assert name.split('.')[-1] in result.reason or 'range' in result.reason, result.reason
+        assert name in result.reason or 'range' in result.reason, result.reason
     assert ros.get_parameters(FQN, ['substeps'])['substeps'] == 1
-    read_only = ros.set_parameters(FQN, {'rate': 500.0})[0]
+    read_only = ros.set_parameters(FQN, {'step_rate': 500.0})[0]
     assert not read_only.successful
     ok = ros.set_parameters(FQN, {'substeps': 4, 'contact.enabled': True,
                                   'contact.height': -0.3})
@@ -232,6 +335,19 @@ def test_lockstep_republishes_when_stalled(ros):
     assert {stamp_ns(m) for m in got['motor_states']} == {0}
     command(probe, ros, {'elbow_m2': 1.0})
     assert ros.spin_until(lambda: stamp_ns(got['motor_states'][-1]) == 1_000_000, 10.0)
+
+
+def test_installed_params_file_section_is_the_schema_defaults():
+    with open(config.find_params_file()) as f:
+        section = yaml.safe_load(f)['/vsa_arm/joint_sim']['ros__parameters']
+
+    def flat(tree, prefix=''):
+        for key, value in tree.items():
+            if isinstance(value, dict):
+                yield from flat(value, f'{prefix}{key}.')
+            else:
+                yield prefix + key, value
+    assert dict(flat(section)) == JOINT_SIM_SCHEMA.defaults()
 
 
 @pytest.mark.parametrize('name', ['joint_sim'])

@@ -28,10 +28,15 @@ from vsa_arm_sim.plant import ArmPlant, ContactParams, initial_state
 DT = 1e-3
 
 
-def headless_run(plant, substeps, seconds, jit=None):
-    """Wall time [s] for ``seconds`` of simulated time, PD-held motors."""
-    theta_d = (0.9, 0.6, 0.7, 0.7)
-    sim = Simulation(plant, DT, substeps, initial_state((0.6, -0.6), theta_d), jit=jit)
+FREE_POSE = ((0.6, -0.6), (0.9, 0.6, 0.7, 0.7))
+# m1 pulls the shoulder into its upper end stop (2.1 rad) through a taut tendon, m2 slack
+IN_STOP_POSE = ((2.1, -0.6), (6.7, -5.0, 0.7, 0.7))
+
+
+def headless_run(plant, substeps, seconds, jit=None, pose=FREE_POSE):
+    """Wall time [s] for ``seconds`` of simulated time, PD-held motors at ``pose``."""
+    q0, theta_d = pose
+    sim = Simulation(plant, DT, substeps, initial_state(q0, theta_d), jit=jit)
     kp, kd = 20.0, 1.0
     steps = int(round(seconds / DT))
     start = time.perf_counter()
@@ -75,11 +80,11 @@ def one_joint_rk4_step_us(n=100_000):
     return (time.perf_counter() - start) / n * 1e6
 
 
-def headless_rtf(seconds=10.0, repeat=3, substeps=1, contact=None, jit=None):
+def headless_rtf(seconds=10.0, repeat=3, substeps=1, contact=None, jit=None, pose=FREE_POSE):
     """{'us_per_step', 'rtf', 'jit'} of the best of ``repeat`` runs (one case)."""
     plant = ArmPlant(ArmParams(), contact or ContactParams())
-    headless_run(plant, substeps, 0.05, jit)        # warm-up (and any JIT compile)
-    wall = min(headless_run(plant, substeps, seconds, jit) for _ in range(repeat))
+    headless_run(plant, substeps, 0.05, jit, pose)        # warm-up (and any JIT compile)
+    wall = min(headless_run(plant, substeps, seconds, jit, pose) for _ in range(repeat))
     steps = seconds / DT
     return {'us_per_step': wall / steps * 1e6, 'rtf': seconds / wall,
             'jit': bool(jit_kernel()) if jit is None or jit else False}
@@ -99,10 +104,13 @@ def main():
     parser.add_argument('--jit', choices=('both', 'on', 'off'), default='both',
                         help='stepper: plain Python (off), numba (on) or both')
     args = parser.parse_args()
-    cases = [('free motion', ContactParams(), 1), ('free motion', ContactParams(), 2),
-             ('free motion', ContactParams(), 4),
-             ('contact on (tip resting)', ContactParams(enabled=True, height=-0.40), 1),
-             ('contact on (tip resting)', ContactParams(enabled=True, height=-0.40), 4)]
+    floor = ContactParams(enabled=True, height=-0.40)
+    cases = [('free motion', ContactParams(), 1, FREE_POSE),
+             ('free motion', ContactParams(), 2, FREE_POSE),
+             ('free motion', ContactParams(), 4, FREE_POSE),
+             ('contact on (tip resting)', floor, 1, FREE_POSE),
+             ('contact on (tip resting)', floor, 4, FREE_POSE),
+             ('shoulder in its end stop', ContactParams(), 1, IN_STOP_POSE)]
     print(f'yardstick: one-joint plain-Python RK4 step = {one_joint_rk4_step_us():.1f} us')
     modes = {'both': [False, True], 'on': [True], 'off': [False]}[args.jit]
     if True in modes:
@@ -114,8 +122,8 @@ def main():
             print(f'numba: import + compile/load of the stepper {startup:.2f} s')
     print(f'{args.seconds:g} s simulated at {DT * 1e3:g} ms steps, best of {args.repeat}:')
     for jit in modes:
-        for name, contact, substeps in cases:
-            r = headless_rtf(args.seconds, args.repeat, substeps, contact, jit)
+        for name, contact, substeps, pose in cases:
+            r = headless_rtf(args.seconds, args.repeat, substeps, contact, jit, pose)
             print(f'  {"numba " if jit else "python"} {name:26s} substeps {substeps}: '
                   f'{r["us_per_step"]:6.1f} us/step, real-time factor {r["rtf"]:6.1f}')
 

@@ -1,0 +1,268 @@
+"""joint_sim's logic without ROS (pure): parameters, inputs, stepping, the fault hold.
+
+``JOINT_SIM_SCHEMA`` is the node's parameter table (names, ranges, units);
+``sim_schema(params)`` adds the checks that need the arm model. ``SimCore``
+owns the Simulation and everything the node would otherwise decide:
+
+* inputs, each validated against its documented physical range (a value
+  outside is refused like NaN, by a ValueError naming the field):
+  motor commands |tau_M| <= max_motor_effort [N m] (the plant saturates at
+  model.actuator.motor_torque_limit; the allowance above it is for
+  controllers whose clamp exceeds the limit, 1e308 is refused), external
+  torque |tau| <= max_external_torque [N m] per joint, payload
+  0 <= m <= max_payload [kg] per point mass;
+* commands merge by motor name; free-running, a motor whose last command is
+  older than motor_command_timeout [s] gets zero torque (a disabled drive);
+  lockstep, ``ready`` says when every motor has a command since the last step;
+* stepping with the fault hold: a step that ends in a non-finite or absurd
+  state (FAULT_LIMITS) is undone, the plant stops, ``fault`` says why and the
+  published state is the last good one with zero velocities and zero applied
+  torque; time keeps running (so /clock and the loop stay alive). Only
+  ``reset`` restarts the plant: the initial state, no payload, no external
+  torque, no commands, no fault.
+
+Times are arguments (``now``: a monotonic clock [s]); the simulated time is
+``steps / step_rate`` since construction, never reset.
+"""
+
+from dataclasses import dataclass
+import math
+
+from vsa_arm_control.parameters import Param, Schema
+from .integrator import Simulation
+from .plant import MOTORS, NO_PAYLOAD, STATE_NAMES, ArmPlant, ContactParams, EndStopParams, \
+    initial_state
+
+_STOPS = EndStopParams()
+_CONTACT = ContactParams()
+
+JOINT_SIM_SCHEMA = Schema([
+    Param('step_rate', 1000.0, 'simulation steps per second; each advances 1/step_rate s',
+          'Hz', low=1.0, high=20000.0, read_only=True),
+    Param('substeps', 1, 'RK4 sub-steps per simulation step (more for a stiff contact)', '',
+          low=1, high=1000),
+    Param('motor_command_timeout', 0.25, 'a motor command older than this is dropped (zero '
+          'torque, a disabled drive); free-running only', 's', low=1e-3, high=3600.0),
+    Param('lockstep', False, 'step once per full set of motor commands instead of on a wall '
+          'timer', read_only=True),
+    Param('lockstep_republish_period', 0.2, 'lockstep: republish the unchanged state after '
+          'this long without a step', 's', low=1e-3, high=60.0, read_only=True),
+    Param('publish_clock', False, 'publish the simulated time on /clock and stamp with it',
+          read_only=True),
+    Param('initial.joint_positions', [0.0, 0.0], 'joint angles q (shoulder, elbow) at start '
+          'and on ~/reset', 'rad', length=2, low=-math.pi, high=math.pi),
+    Param('initial.motor_positions', [0.0, 0.0, 0.0, 0.0], 'motor angles theta (motors '
+          'order) at start and on ~/reset', 'rad', length=4, low=-100.0, high=100.0),
+    Param('contact.enabled', _CONTACT.enabled, 'a frictionless floor under the tip '
+          '(spring-damper, pushes only)'),
+    Param('contact.height', _CONTACT.height, 'floor height y, shoulder axis at 0, up positive '
+          '(hanging tip at -0.55 m)', 'm', low=-10.0, high=10.0),
+    Param('contact.stiffness', _CONTACT.stiffness, 'floor normal stiffness k', 'N/m',
+          low=0.0, low_open=True, high=1e9),
+    Param('contact.damping', _CONTACT.damping, 'Hunt-Crossley damping c: damper force '
+          'c * depth * depth rate', 'N s/m^2', low=0.0, high=1e9),
+    Param('end_stops.margin', _STOPS.margin, 'mechanical end stops this far beyond '
+          'model.limits (lower - margin, upper + margin)', 'rad', low=0.0, high=1.0),
+    Param('end_stops.stiffness', list(_STOPS.stiffness), 'end-stop stiffness k per joint '
+          '(shoulder, elbow); keep sqrt(k / M) dt < ~1', 'N m/rad', length=2, low=0.0,
+          low_open=True, high=1e7),
+    Param('end_stops.damping', list(_STOPS.damping), 'end-stop Hunt-Crossley damping c per '
+          'joint: torque p (k + c p\') on the penetration p', 'N m s/rad^2', length=2,
+          low=0.0, high=1e6),
+    Param('max_motor_effort', 60.0, 'largest |motor_command effort| accepted (10 x the '
+          'default motor torque limit; the plant saturates at the limit)', 'N m',
+          low=0.0, low_open=True, high=1e4),
+    Param('max_external_torque', 50.0, 'largest |external_torque| accepted per joint (4 x '
+          'the 12 N m a saturated motor holds through its tendon)', 'N m', low=0.0,
+          low_open=True, high=1e4),
+    Param('max_payload', 5.0, 'largest point mass accepted on the payload topic', 'kg',
+          low=0.0, high=100.0),
+])
+
+
+def sim_schema(params) -> Schema:
+    """JOINT_SIM_SCHEMA with the checks that need the arm model ``params``."""
+    stops = EndStopParams()
+
+    def checks(values):
+        errors = []
+        margin = values.get('end_stops.margin', stops.margin)
+        lo = [v - margin for v in params.limits.lower]
+        hi = [v + margin for v in params.limits.upper]
+        q0 = values.get('initial.joint_positions', [0.0, 0.0])
+        if not all(a <= q <= b for a, q, b in zip(lo, q0, hi)):
+            errors.append(f'initial.joint_positions: must lie within the end stops '
+                          f'{[round(v, 6) for v in lo]} .. {[round(v, 6) for v in hi]} rad, '
+                          f'got {list(q0)}')
+        limit = params.actuator.motor_torque_limit
+        if values.get('max_motor_effort', limit) < limit:
+            errors.append(f'max_motor_effort: must be >= model.actuator.motor_torque_limit '
+                          f'({limit:g} N m), got {values["max_motor_effort"]:g}')
+        return errors
+    return JOINT_SIM_SCHEMA + Schema([], [checks])
+
+
+@dataclass(frozen=True)
+class FaultLimits:
+    """A state outside these is absurd: the plant stops (besides any non-finite entry)."""
+
+    stop_overtravel: float = 0.5     # rad past an end stop (the stop gave way)
+    joint_rate: float = 1000.0       # rad/s, |q'|
+    motor_rate: float = 1000.0       # rad/s, |theta'| (the unloaded motor tops out at 300)
+    motor_angle: float = 100.0       # rad, |theta| (2 m of tendon at Rs = 0.02 m)
+
+
+FAULT_LIMITS = FaultLimits()
+
+
+class SimCore:
+    """The simulated arm with joint_sim's input rules and fault hold (see the module doc)."""
+
+    def __init__(self, params, values: dict, jit=None):
+        self.params = params
+        self.values = dict(values)
+        self.lockstep = bool(values['lockstep'])
+        self.step_rate = float(values['step_rate'])
+        self.steps = 0                       # simulated time = steps / step_rate, never reset
+        self.sim = Simulation(self._plant(values, NO_PAYLOAD), 1.0 / self.step_rate,
+                              values['substeps'], self._initial(values), jit=jit)
+        self._clear_inputs()
+
+    # --- configuration ---------------------------------------------------------
+
+    @staticmethod
+    def _initial(values):
+        return initial_state(values['initial.joint_positions'], values['initial.motor_positions'])
+
+    def _plant(self, values, payload):
+        contact = ContactParams(*(values[f'contact.{n}'] for n in
+                                  ('enabled', 'height', 'stiffness', 'damping')))
+        stops = EndStopParams(True, values['end_stops.margin'],
+                              tuple(values['end_stops.stiffness']),
+                              tuple(values['end_stops.damping']))
+        plant = ArmPlant(self.params, contact, stops, payload)
+        lo1, hi1, lo2, hi2 = plant.stop_positions
+        extra = FAULT_LIMITS.stop_overtravel
+        self._joint_box = (lo1 - extra, hi1 + extra, lo2 - extra, hi2 + extra)
+        return plant
+
+    def configure(self, values: dict, changed=()):
+        """Apply a validated parameter set; ``changed``: the names that changed."""
+        self.values = dict(values)
+        self.sim.substeps = int(values['substeps'])
+        if any(n.startswith('initial.') for n in changed):
+            self.sim.x0 = self._initial(values)          # takes effect on reset
+        if any(n.startswith(('contact.', 'end_stops.')) for n in changed):
+            self.sim.set_plant(self._plant(values, self.sim.plant.payload))
+
+    # --- inputs ----------------------------------------------------------------
+
+    def command(self, efforts: dict, now: float):
+        """Motor torques {motor: tau_M [N m]} received at ``now`` [s]; ValueError if out of range."""
+        limit = self.values['max_motor_effort']
+        bad = {m: v for m, v in efforts.items() if not abs(v) <= limit}
+        if bad:
+            raise ValueError(f'effort: {bad} outside [-{limit:g}, {limit:g}] N m '
+                             f'(max_motor_effort)')
+        for name, effort in efforts.items():
+            self._commands[name] = (float(effort), now)
+        if self.lockstep:
+            self._fresh.update(efforts)
+
+    @property
+    def ready(self) -> bool:
+        """Lockstep: every motor has a command since the last step."""
+        return len(self._fresh) == len(MOTORS)
+
+    def set_external_torque(self, values):
+        """Disturbance torque per joint [N m], in force until the next one."""
+        self.external = self._checked('external_torque', values, 'N m',
+                                      -self.values['max_external_torque'],
+                                      self.values['max_external_torque'])
+
+    def set_payload(self, values):
+        """Point masses [kg] at the upper-arm tip (elbow) and the forearm tip, from the next step."""
+        masses = self._checked('payload', values, 'kg', 0.0, self.values['max_payload'])
+        self.sim.set_payload(masses)
+
+    @staticmethod
+    def _checked(field, values, unit, low, high):
+        v = [float(e) for e in values]
+        if len(v) != 2 or not all(low <= e <= high for e in v):
+            raise ValueError(f'{field}: must be 2 values (shoulder, elbow / upper-arm tip, '
+                             f'forearm tip) in [{low:g}, {high:g}] {unit}, got {v}')
+        return tuple(v)
+
+    def _motor_torques(self, now):
+        if self.lockstep:
+            return tuple(self._commands[m][0] if m in self._commands else 0.0 for m in MOTORS)
+        oldest = now - self.values['motor_command_timeout']
+        out = []
+        for m in MOTORS:
+            cmd = self._commands.get(m)
+            out.append(cmd[0] if cmd is not None and cmd[1] >= oldest else 0.0)
+        return tuple(out)
+
+    # --- stepping --------------------------------------------------------------
+
+    def step(self, now: float) -> bool:
+        """Advance one step (1/step_rate s); False when the plant is stopped by a fault."""
+        self.steps += 1
+        self._fresh.clear()
+        if self.fault:
+            return False
+        before = self.sim.x
+        torques = self._motor_torques(now)
+        x = self.sim.step(torques + self.external)
+        problem = self._state_problem(x)
+        if problem is None:
+            self.applied = self.sim.plant.saturate(torques)
+            return True
+        self.sim.x = before
+        self.fault = (f'plant stopped at t = {self.steps / self.step_rate:.3f} s: {problem}; '
+                      f'holding the last good state, ~/reset restarts it')
+        self.applied = (0.0, 0.0, 0.0, 0.0)
+        return False
+
+    def _state_problem(self, x):
+        q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4 = x
+        lo1, hi1, lo2, hi2 = self._joint_box
+        lim = FAULT_LIMITS
+        w, v, th = lim.joint_rate, lim.motor_rate, lim.motor_angle
+        if (lo1 <= q1 <= hi1 and lo2 <= q2 <= hi2 and -w <= w1 <= w and -w <= w2 <= w
+                and -th <= t1 <= th and -th <= t2 <= th and -th <= t3 <= th and -th <= t4 <= th
+                and -v <= v1 <= v and -v <= v2 <= v and -v <= v3 <= v and -v <= v4 <= v):
+            return None
+        bounds = [(lo1, hi1), (lo2, hi2)] + [(-w, w)] * 2 + [(-th, th)] * 4 + [(-v, v)] * 4
+        for name, value, (low, high) in zip(STATE_NAMES, x, bounds):
+            unit = 'rad/s' if name.startswith('d') else 'rad'
+            if not math.isfinite(value):
+                return f'non-finite {name} = {value}'
+            if not low <= value <= high:
+                return f'absurd {name} = {value:.6g} {unit} (allowed [{low:.6g}, {high:.6g}])'
+        return 'absurd state'    # unreachable: one entry failed above
+
+    @property
+    def state(self) -> tuple:
+        """The state to publish: the plant's, or while faulted the held one with q' = theta' = 0."""
+        x = self.sim.x
+        if self.fault:
+            return x[0:2] + (0.0, 0.0) + x[4:8] + (0.0, 0.0, 0.0, 0.0)
+        return x
+
+    def outputs(self):
+        """PlantOutputs of ``state``."""
+        return self.sim.plant.outputs(self.state)
+
+    def _clear_inputs(self):
+        self._commands = {}           # motor -> (tau_M [N m], receipt time [s])
+        self._fresh = set()           # lockstep: motors commanded since the last step
+        self.external = (0.0, 0.0)
+        self.applied = (0.0, 0.0, 0.0, 0.0)
+        self.fault = ''
+
+    def reset(self):
+        """The initial state, no payload, external torque, commands or fault."""
+        self.sim.set_payload(NO_PAYLOAD)
+        self.sim.reset()
+        self._clear_inputs()
