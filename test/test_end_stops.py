@@ -6,7 +6,9 @@ torque starts from zero at contact whatever the speed (Hunt-Crossley, no force
 jump); a 30 rad/s runaway driven by a saturated motor ends resting against
 the stop, within the margin + 3 degrees of the software limit, balanced by the
 stop torque; the energy an impact loses equals the stop damper's dissipated
-work; bad stop parameters are refused by name.
+work; the stop frequency check uses the smallest effective inertia of each
+joint (the defaults give omega dt = 0.52 and 0.67 at 1 ms); bad stop
+parameters are refused by name.
 """
 
 from dataclasses import replace
@@ -15,9 +17,10 @@ import math
 import numpy as np
 import pytest
 
-from vsa_arm_control.model import ArmParams, JointLimits
+from vsa_arm_control.model import ArmParams, JointLimits, mass_matrix
 from vsa_arm_sim.integrator import Simulation
 from vsa_arm_sim.plant import ArmPlant, EndStopParams, initial_state
+from vsa_arm_sim.plant_params import stop_frequency_steps
 
 P = ArmParams()
 STOPS = EndStopParams()
@@ -147,6 +150,19 @@ def test_impact_energy_loss_is_the_stop_dampers_work():
     lost = plant.energy(x0) - plant.energy(x)
     assert lost > 0.1 * plant.energy(x0)
     assert lost == pytest.approx(dissipated, rel=1e-3)
+
+
+def test_stop_frequency_uses_the_smallest_effective_inertia():
+    """omega = sqrt(k / min over q2 of the joint's inertia with the other joint free)."""
+    dets = [(np.linalg.det(m), m[0, 0], m[1, 1])
+            for m in (mass_matrix(P, q2) for q2 in np.linspace(-math.pi, math.pi, 2001))]
+    m_shoulder = min(d / m22 for d, _, m22 in dets)    # elbow free
+    m_elbow = min(d / m11 for d, m11, _ in dets)       # shoulder free
+    k, h = (3e4, 2e3), 5e-4
+    assert stop_frequency_steps(P, k, h) == pytest.approx(
+        (math.sqrt(k[0] / m_shoulder) * h, math.sqrt(k[1] / m_elbow) * h), rel=1e-6)
+    assert stop_frequency_steps(P, STOPS.stiffness, 1e-3) == pytest.approx((0.52, 0.67),
+                                                                            abs=0.01)
 
 
 @pytest.mark.parametrize('stops, field', [

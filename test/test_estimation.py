@@ -94,7 +94,8 @@ def test_slack_tendon_stiffness_from_tensions_is_the_actual_slope():
     assert 0.0 < out.tension[0] < P.spring.c
     assert stiffness_from_tensions(P, out.tension)[0] == pytest.approx(out.stiffness[0], rel=1e-9)
     # eq. 12 assumes both taut and is off by far here
-    assert abs(stiffness_from_motor_angles(P, x[4:8])[0] - out.stiffness[0]) > 0.2 * out.stiffness[0]
+    k_eq12 = stiffness_from_motor_angles(P, x[4:8])[0]
+    assert abs(k_eq12 - out.stiffness[0]) > 0.2 * out.stiffness[0]
 
 
 @pytest.mark.parametrize('payload', [(0.0, 0.0), (0.3, 0.6)])

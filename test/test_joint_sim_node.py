@@ -112,16 +112,19 @@ def test_lockstep_matches_offline_plant(ros):
         for m, pub in pubs.items():
             pub.publish(joint_state([m], effort=[torques[m]]))
 
-    probe.create_subscription(JointState, 'motor_states', answer, 100)
-    for pub in pubs.values():
+    for pub in pubs.values():       # matched before the first answer, or it is lost
         ros.wait_for_subscribers(pub)
+    probe.create_subscription(JointState, 'motor_states', answer, 100)
 
-    def done():   # step 200's messages on every topic (each step publishes one of each)
-        n = len(got['joint_states'])
-        return n and stamp_ns(got['joint_states'][-1]) == 200_000_000 and all(
-            len(got[t]) >= n for t in ('motor_states', 'spring_tension', 'joint_stiffness'))
+    def done():
+        return got['joint_states'] and stamp_ns(got['joint_states'][-1]) == 200_000_000
 
-    assert ros.spin_until(done, 60.0)
+    assert ros.spin_until(done, 60.0), (len(answered), sim_node.core.steps)
+    # The diagnostics go out only once the sim has seen their subscription (its
+    # matched event), so early steps may lack them: take ones sent after step 200
+    # (the stalled sim republishes its final state).
+    counts = {t: len(got[t]) for t in ('spring_tension', 'joint_stiffness', 'joint_sim/status')}
+    assert ros.spin_until(lambda: all(len(got[t]) > n for t, n in counts.items()), 10.0)
     assert stamp_ns(got['motor_states'][-1]) == 200_000_000
 
     offline = Simulation(ArmPlant(ArmParams(), payload=payload), 1e-3, 2,
@@ -305,6 +308,7 @@ def test_runtime_parameters_are_validated(ros):
            ('initial.joint_positions', [0.0]),
            ('initial.motor_positions', [0.0, math.nan, 0.0, 0.0]),
            ('end_stops.stiffness', [1e4, 0.0]), ('max_payload', -1.0),
+           ('end_stops.stiffness', [1e5, 1e3]),           # too stiff for 1 ms steps
            ('max_motor_effort', 5.0),                     # below the 6 N m motor limit
            ('initial.joint_positions', [2.5, 0.0])]       # beyond the end stop
     for name, value in bad:

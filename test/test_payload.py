@@ -94,7 +94,7 @@ def test_static_deflection_is_gravity_torque_over_k(payload):
 
 @pytest.mark.parametrize('mass', [0.3, 0.7])
 def test_elbow_payload_lowers_the_shoulder_frequency(mass):
-    """Massless forearm, mass m_e at the elbow: omega^2 = (K + g (m c + m_e l)) / (I + m c^2 + m_e l^2)."""
+    """Massless forearm, m_e at the elbow: w^2 = (K + g (m c + m_e l)) / (I + m c^2 + m_e l^2)."""
     k = 5.0
     p = held_motor_params(upper_arm=dict(damping=0.0),
                           forearm=dict(mass=0.0, inertia=1e-7, damping=0.0))
@@ -109,7 +109,8 @@ def test_elbow_payload_lowers_the_shoulder_frequency(mass):
 
 @pytest.mark.parametrize('mass', [0.3, 0.7])
 def test_tip_payload_lowers_the_elbow_frequency(mass):
-    """Shoulder locked, m_t at the tip: omega^2 = (K + g (m2 c2 + m_t l2)) / (I2 + m2 c2^2 + m_t l2^2)."""
+    """Shoulder locked, m_t at the tip: w^2 = (K + g (m2 c2 + m_t l2)) / (I2 + m2 c2^2 + m_t l2^2).
+    """
     k = 5.0
     p = held_motor_params(upper_arm=dict(inertia=1e6, damping=0.0), forearm=dict(damping=0.0))
     half = model.sum_from_stiffness(p, k) / 2

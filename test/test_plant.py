@@ -134,7 +134,7 @@ def test_link_equation_at_rest(s, ext):
 @pytest.mark.parametrize('s', STATES)
 @pytest.mark.parametrize('contact', [None, ContactParams(enabled=True, height=-0.2)])
 def test_power_balance(s, contact):
-    """dE/dt = tau_M . theta' + tau_ext . q' - dissipation (pins M(q), Coriolis, contact, stops)."""
+    """dE/dt = tau_M . theta' + tau_ext . q' - dissipation (pins M, Coriolis, contact, stops)."""
     plant = ArmPlant(DEFAULT, contact)
     x = state(s)
     u = (0.7, -0.4, 9.0, -0.2, 0.15, -0.25)   # the third saturates to 6 N m

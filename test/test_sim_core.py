@@ -1,7 +1,8 @@
 """joint_sim's pure core (vsa_arm_sim.sim_core): inputs, stepping, fault hold, schema.
 
 Pins: the schema's defaults are valid and the model-dependent checks refuse an
-initial pose beyond the end stops and a max_motor_effort below the motor
+initial pose beyond the end stops, end stops too stiff for the RK4 step
+(unless more substeps make it fit) and a max_motor_effort below the motor
 limit; commands merge by motor name and time out to zero torque; lockstep
 readiness needs every motor since the last step; every numeric input outside
 its documented range (or non-finite) is refused by a ValueError naming the
@@ -46,6 +47,10 @@ def test_schema_defaults_and_model_checks():
     assert any('initial.joint_positions' in r and 'end stops' in r for r in schema.validate(bad))
     bad = dict(JOINT_SIM_SCHEMA.defaults(), max_motor_effort=5.0)
     assert any(r.startswith('max_motor_effort') for r in schema.validate(bad))
+    stiff = dict(JOINT_SIM_SCHEMA.defaults(), **{'end_stops.stiffness': [1e4, 3e3]})
+    assert any(r.startswith('end_stops.stiffness') and 'substeps' in r
+               for r in schema.validate(stiff))       # elbow: omega dt = 1.17 > 1
+    assert schema.validate(dict(stiff, substeps=2)) == []
     assert JOINT_SIM_SCHEMA['substeps'].problem(0)
     assert 'step_rate' in JOINT_SIM_SCHEMA and 'motor_command_timeout' in JOINT_SIM_SCHEMA
 

@@ -158,7 +158,8 @@ class CollisionMonitor:
                 continue
             if self._above_since[j] is None:
                 self._above_since[j] = t
-            if t - self._above_since[j] >= config.debounce - _TIME_SLACK and abs(v) / limit > worst:
+            held = t - self._above_since[j] >= config.debounce - _TIME_SLACK
+            if held and abs(v) / limit > worst:
                 candidate, worst = j, abs(v) / limit
         if candidate is None:
             return None

@@ -141,7 +141,7 @@ class ArmPlant:
         return (x[2], x[3], a[0], a[1], x[8], x[9], x[10], x[11], a[2], a[3], a[4], a[5])
 
     def outputs(self, x) -> PlantOutputs:
-        """Spring torques, tensions, actual stiffness, contact force, tip position, stop torques."""
+        """Spring torques, tensions, stiffness, contact force, tip position, stop torques."""
         return self._outputs(*x)
 
     def energy(self, x) -> float:

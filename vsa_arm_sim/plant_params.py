@@ -54,8 +54,9 @@ class EndStopParams:
     * k: the stop's frequency sqrt(k / M_min) stays near 1 / (2 dt), with
       M_min the smallest effective inertia of the joint with the other one
       free (0.037 kg m^2 at the shoulder, 0.0022 at the elbow; a payload only
-      adds inertia): omega dt = 0.52 and 0.67, far from RK4's limit of 2.8,
-      and an impact spans 5-6 steps;
+      adds inertia): omega dt = 0.52 and 0.67 (``stop_frequency_steps``), far
+      from RK4's limit of 2.8, and an impact spans 5-6 steps; joint_sim
+      refuses stops with omega h > 1 for its RK4 step h;
     * c = 0.06 k: a 30 rad/s runaway of the unloaded arm ends 2.3 degrees
       past the stop and rebounds at about 0.4 of its speed; impacts up to
       150 rad/s match a 0.1 ms reference run, while c = 0.08 k breaks down
@@ -120,3 +121,21 @@ def lumped_constants(params: ArmParams, payload=NO_PAYLOAD) -> dict:
         g2=params.gravity * (fo.mass * fo.com + m_t * l2),
         l1=l1, l2=l2, d1=up.damping, d2=fo.damping,
         jm=act.motor_inertia, dm=act.motor_damping)
+
+
+def stop_frequency_steps(params: ArmParams, stiffness, h: float) -> tuple:
+    """omega h per joint: each end stop's highest frequency times the RK4 step h [s].
+
+    omega = sqrt(k / M_min), M_min the smallest effective inertia of the joint
+    with the other joint free (over all elbow angles, no payload: a payload
+    only adds inertia). Classical RK4 is stable for omega h < 2.8 and
+    accurate through an impact for omega h < ~1.
+    """
+    k = lumped_constants(params)
+    alpha, beta, delta = k['alpha'], k['beta'], k['delta']
+    # det M(q2) = alpha delta - delta^2 - beta^2 cos^2 q2
+    m_shoulder = alpha - delta - beta * beta / delta
+    m_elbow = min((alpha * delta - delta * delta - (beta * c) ** 2) / (alpha + 2.0 * beta * c)
+                  for c in (i / 100.0 - 1.0 for i in range(201)))
+    return (math.sqrt(stiffness[0] / m_shoulder) * h, math.sqrt(stiffness[1] / m_elbow) * h)
+

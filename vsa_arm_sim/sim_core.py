@@ -32,9 +32,15 @@ from vsa_arm_control.parameters import Param, Schema
 from .integrator import Simulation
 from .plant import MOTORS, NO_PAYLOAD, STATE_NAMES, ArmPlant, ContactParams, EndStopParams, \
     initial_state
+from .plant_params import stop_frequency_steps
 
 _STOPS = EndStopParams()
 _CONTACT = ContactParams()
+# omega h above this for an end stop (RK4 step h = 1 / (step_rate substeps)) is refused.
+# RK4 goes unstable at 2.8 undamped; the stop's damper (c p / M grows with the impact
+# speed) makes it earlier: at omega h = 1.5 and c = 0.06 k a 100 rad/s impact already
+# gains energy, at the defaults (0.52, 0.67) 150 rad/s is still accurate.
+MAX_STOP_FREQUENCY_STEPS = 1.0
 
 JOINT_SIM_SCHEMA = Schema([
     Param('step_rate', 1000.0, 'simulation steps per second; each advances 1/step_rate s',
@@ -64,16 +70,17 @@ JOINT_SIM_SCHEMA = Schema([
     Param('end_stops.margin', _STOPS.margin, 'mechanical end stops this far beyond '
           'model.limits (lower - margin, upper + margin)', 'rad', low=0.0, high=1.0),
     Param('end_stops.stiffness', list(_STOPS.stiffness), 'end-stop stiffness k per joint '
-          '(shoulder, elbow); keep sqrt(k / M) dt < ~1', 'N m/rad', length=2, low=0.0,
-          low_open=True, high=1e7),
+          '(shoulder, elbow); sqrt(k / M_min) times the RK4 step must stay below '
+          f'{MAX_STOP_FREQUENCY_STEPS:g} (more substeps allow stiffer stops)', 'N m/rad',
+          length=2, low=0.0, low_open=True, high=1e7),
     Param('end_stops.damping', list(_STOPS.damping), 'end-stop Hunt-Crossley damping c per '
           'joint: torque p (k + c p\') on the penetration p', 'N m s/rad^2', length=2,
           low=0.0, high=1e6),
-    Param('max_motor_effort', 60.0, 'largest |motor_command effort| accepted (10 x the '
-          'default motor torque limit; the plant saturates at the limit)', 'N m',
+    Param('max_motor_effort', 60.0, 'largest motor_command effort magnitude accepted (10 x '
+          'the default motor torque limit; the plant saturates at the limit)', 'N m',
           low=0.0, low_open=True, high=1e4),
-    Param('max_external_torque', 50.0, 'largest |external_torque| accepted per joint (4 x '
-          'the 12 N m a saturated motor holds through its tendon)', 'N m', low=0.0,
+    Param('max_external_torque', 50.0, 'largest external_torque magnitude accepted per joint '
+          '(4 x the 12 N m a saturated motor holds through its tendon)', 'N m', low=0.0,
           low_open=True, high=1e4),
     Param('max_payload', 5.0, 'largest point mass accepted on the payload topic', 'kg',
           low=0.0, high=100.0),
@@ -94,6 +101,13 @@ def sim_schema(params) -> Schema:
             errors.append(f'initial.joint_positions: must lie within the end stops '
                           f'{[round(v, 6) for v in lo]} .. {[round(v, 6) for v in hi]} rad, '
                           f'got {list(q0)}')
+        h = 1.0 / (values.get('step_rate', 1000.0) * values.get('substeps', 1))
+        steps = stop_frequency_steps(params, values.get('end_stops.stiffness', stops.stiffness), h)
+        if max(steps) > MAX_STOP_FREQUENCY_STEPS:
+            errors.append(f'end_stops.stiffness: sqrt(k / M_min) h = '
+                          f'{", ".join(f"{v:.2f}" for v in steps)} (shoulder, elbow) at the RK4 '
+                          f'step h = {h:.3g} s exceeds {MAX_STOP_FREQUENCY_STEPS:g}: softer stops '
+                          f'or more substeps')
         limit = params.actuator.motor_torque_limit
         if values.get('max_motor_effort', limit) < limit:
             errors.append(f'max_motor_effort: must be >= model.actuator.motor_torque_limit '
@@ -158,7 +172,7 @@ class SimCore:
     # --- inputs ----------------------------------------------------------------
 
     def command(self, efforts: dict, now: float):
-        """Motor torques {motor: tau_M [N m]} received at ``now`` [s]; ValueError if out of range."""
+        """Motor torques {motor: tau_M [N m]} received at ``now`` [s]; ValueError out of range."""
         limit = self.values['max_motor_effort']
         bad = {m: v for m, v in efforts.items() if not abs(v) <= limit}
         if bad:
@@ -181,7 +195,7 @@ class SimCore:
                                       self.values['max_external_torque'])
 
     def set_payload(self, values):
-        """Point masses [kg] at the upper-arm tip (elbow) and the forearm tip, from the next step."""
+        """Point masses [kg] at the upper-arm tip (elbow) and forearm tip, from the next step."""
         masses = self._checked('payload', values, 'kg', 0.0, self.values['max_payload'])
         self.sim.set_payload(masses)
 
@@ -244,7 +258,7 @@ class SimCore:
 
     @property
     def state(self) -> tuple:
-        """The state to publish: the plant's, or while faulted the held one with q' = theta' = 0."""
+        """The state to publish: the plant's, or while faulted the held one, q' = theta' = 0."""
         x = self.sim.x
         if self.fault:
             return x[0:2] + (0.0, 0.0) + x[4:8] + (0.0, 0.0, 0.0, 0.0)
