@@ -67,7 +67,7 @@ def main(argv):
 
         def make_sim(context):
             node = spec.create(context, NAMESPACE)
-            sim_step, node_step = node.sim.step, node._step
+            sim_step, node_step = node.core.sim.step, node._step
             clock = time.perf_counter
 
             def timed_step(u):
@@ -81,9 +81,9 @@ def main(argv):
                 t0 = clock()
                 node_step()
                 timing['callback_s'] += clock() - t0
-            node.sim.step = timed_step
+            node.core.sim.step = timed_step
             node._step = timed_callback
-            timing['jit'] = bool(getattr(node.sim._step, 'jit', False))
+            timing['jit'] = bool(getattr(node.core.sim._step, 'jit', False))
             timing['start_wall'] = time.monotonic()
             return node
         factories = [make_sim]

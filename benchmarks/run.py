@@ -98,10 +98,7 @@ def loop(ctx, layout, rate, executor=None):
     from vsa_arm_control.ros_common import joint_state
 
     executor = executor or ctx.executor
-    overrides = {'joint_sim': {'rate': float(rate)}}
-    for spec in suite():
-        if spec.name.endswith('_pid'):
-            overrides[spec.name] = {**spec.parameters, 'rate': float(rate)}
+    overrides = {'joint_sim': {'step_rate': float(rate)}}
     files = params_files(overrides)
     ros_args = params_args(files)
     env = {'VSA_ARM_EXECUTOR': executor}

@@ -206,7 +206,7 @@ class SuiteHarness(RosHarness):
             arm.send_setpoint(shoulder=0.5, elbow=0.2)
             assert arm.wait_until_at({'shoulder': 0.5, 'elbow': 0.2}, tol=0.01)
 
-    overrides: {node name: {parameter: value}}, e.g. {'joint_sim': {'rate': 500.0}}.
+    overrides: {node name: {parameter: value}}, e.g. {'joint_sim': {'step_rate': 500.0}}.
     """
 
     def __init__(self, params_file=None, overrides=None, namespace=NAMESPACE, **kwargs):
