@@ -25,8 +25,8 @@ setup(
             'decoupler = vsa_arm_control.decoupler_node:main',
             'motor_pid = vsa_arm_control.motor_pid_node:main',
             'joint_sim = vsa_arm_sim.joint_sim_node:main',
-            'vsa_arm_launch = vsa_arm_control.launch:main',
-            'vsa_arm = vsa_arm_control.cli:main',
+            'vsa_arm_launch = vsa_arm_bringup.launch:main',
+            'vsa_arm = vsa_arm_bringup.cli:main',
         ],
     },
 )

@@ -18,7 +18,8 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from vsa_arm_control.config import NAMESPACE, find_params_file
-from vsa_arm_control.launch import overrides_file, stop_processes
+from vsa_arm_bringup.suite import overrides_file
+from vsa_arm_bringup.supervise import stop_processes
 from vsa_arm_control.ros_common import make_executor
 
 HERE = os.path.dirname(os.path.abspath(__file__))

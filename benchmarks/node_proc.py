@@ -28,7 +28,7 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from vsa_arm_control.config import NAMESPACE
-from vsa_arm_control.launch import NodeSpec, suite
+from vsa_arm_bringup.suite import NodeSpec, suite
 from vsa_arm_control.ros_common import latest_value_qos, spin_nodes
 
 

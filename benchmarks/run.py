@@ -93,7 +93,7 @@ def loop(ctx, layout, rate, executor=None):
     from harness import params_args, params_files, node_proc_argv, period_stats, recorder
     from sensor_msgs.msg import JointState
     from vsa_arm_control.config import NAMESPACE
-    from vsa_arm_control.launch import suite
+    from vsa_arm_bringup.suite import suite
     from vsa_arm_control.model import JOINTS
     from vsa_arm_control.ros_common import joint_state
 

@@ -1,17 +1,30 @@
-"""Shared fixtures. Importing rclpy here makes the run fail (not skip) without ROS."""
+"""Shared fixtures. Importing rclpy here makes the run fail (not skip) without ROS.
+
+Every test run reserves its own ROS domain (ament's domain_coordinator: a local
+port held for the run, so two runs at once never share one) and exports it with
+localhost-only discovery for the session, so the run and the subprocesses it
+starts never meet another run. Each RosHarness reserves a further domain of
+its own for its lifetime. Nothing is set at import time.
+"""
 
 import pytest
 import rclpy  # noqa: F401  - a missing ROS install must be an error, not a skip
 
-from vsa_arm_control.testing import RosHarness, isolate_environment
+from vsa_arm_bringup.environment import DISCOVERY_RANGE, DOMAIN_ID
+from vsa_arm_bringup.testing import RosHarness, reserved_domain
 
-# Every test run gets its own ROS domain with localhost-only discovery, set
-# before any context exists, so runs (and subprocesses they start) never meet.
-RUN_DOMAIN_ID = isolate_environment()
+
+@pytest.fixture(scope='session', autouse=True)
+def run_domain_id():
+    """This run's ROS_DOMAIN_ID, reserved and exported for the whole session."""
+    with reserved_domain() as domain_id, pytest.MonkeyPatch.context() as env:
+        env.setenv(DOMAIN_ID, str(domain_id))
+        env.setenv(DISCOVERY_RANGE, 'LOCALHOST')
+        yield domain_id
 
 
 @pytest.fixture
 def ros():
-    """A private rclpy context on a fresh domain, torn down after the test."""
+    """A private rclpy context on a fresh reserved domain, torn down after the test."""
     with RosHarness() as harness:
         yield harness

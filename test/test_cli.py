@@ -1,4 +1,4 @@
-"""The ``vsa_arm`` user CLI (vsa_arm_control.cli), against stand-in nodes.
+"""The ``vsa_arm`` user CLI (vsa_arm_bringup.cli), against stand-in nodes.
 
 Pins:
 - ``setpoint`` delivers exactly one sensor_msgs/JointState (name, position) on
@@ -12,8 +12,10 @@ Pins:
   message order, ``---`` after each message), with the type found in the graph;
 - ``pub`` fills and delivers std_msgs/Float64MultiArray and sensor_msgs/JointState;
 - ``status`` shows q and K per joint, and says what is missing when nothing runs;
-- ``nodes``/``topics`` list the graph; exit codes 0 / 1 / 2; Ctrl-C exits 0
-  without a traceback; the console script honours ROS_DOMAIN_ID.
+- ``nodes``/``topics`` list the graph once it has settled, and when it cannot
+  settle within ``--timeout`` print what they have, warn on stderr and exit 1;
+  exit codes 0 / 1 / 2; Ctrl-C exits 0 without a traceback; the console script
+  honours ROS_DOMAIN_ID.
 
 The CLI runs in-process (``cli.main(argv)`` in a thread, ROS_DOMAIN_ID set to the
 harness' domain) while the test thread spins the stand-ins, or as a subprocess.
@@ -34,7 +36,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from vsa_arm_control import cli
+from vsa_arm_bringup import cli, messages
 from vsa_arm_control.ros_common import float_array, joint_state, latest_value_qos
 
 WAIT = 30.0  # s, bound on any single wait; only reached when a test fails
@@ -182,33 +184,34 @@ def sample_joint_state():
 
 
 def test_yaml_is_the_ros2_echo_format():
-    assert cli._message_to_yaml(sample_joint_state()) == JOINT_STATE_YAML
+    assert messages.message_to_yaml(sample_joint_state()) == JOINT_STATE_YAML
     msg = float_array([0.5, 0.0], 'joints')
-    assert cli._message_to_yaml(msg) == (
+    assert messages.message_to_yaml(msg) == (
         'layout:\n  dim:\n  - label: joints\n    size: 2\n    stride: 2\n'
         '  data_offset: 0\ndata:\n- 0.5\n- 0.0\n')
 
 
 def test_yaml_truncates_like_ros2_echo():
-    text = cli._message_to_yaml(Float64MultiArray(data=[1.0] * 5), truncate_length=3)
+    text = messages.message_to_yaml(Float64MultiArray(data=[1.0] * 5), truncate_length=3)
     assert text.endswith('data:\n- 1.0\n- 1.0\n- 1.0\n- \'...\'\n')
 
 
 def test_yaml_matches_rosidl_runtime_py_when_installed():
     convert = pytest.importorskip('rosidl_runtime_py')
     for msg in (sample_joint_state(), float_array([0.5, float('nan')], 'joints')):
-        assert cli._message_to_yaml(msg) == convert.message_to_yaml(msg)
-        assert cli._message_to_yaml(msg, 1) == convert.message_to_yaml(msg, truncate_length=1)
+        assert messages.message_to_yaml(msg) == convert.message_to_yaml(msg)
+        assert messages.message_to_yaml(msg, 1) == \
+            convert.message_to_yaml(msg, truncate_length=1)
 
 
 def test_fill_message_nested_and_coerced():
-    msg = cli.fill_message(Float64MultiArray(), {
+    msg = messages.fill_message(Float64MultiArray(), {
         'layout': {'dim': [{'label': 'joints', 'size': 2, 'stride': 2}]}, 'data': [1, 0.5]})
     assert list(msg.data) == [1.0, 0.5]
     assert msg.layout.dim[0].label == 'joints' and msg.layout.dim[0].size == 2
     assert isinstance(msg.layout.dim[0], MultiArrayDimension)
-    with pytest.raises(cli.UsageError):
-        cli.fill_message(JointState(), {'header': {'stamp': {'sec': 'soon'}}})
+    with pytest.raises(ValueError):
+        messages.fill_message(JointState(), {'header': {'stamp': {'sec': 'soon'}}})
 
 
 # --- setpoint ---------------------------------------------------------------------
@@ -415,7 +418,7 @@ def test_nodes_and_topics(ros, run):
 
 def cli_process(ros, *argv):
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id), PYTHONUNBUFFERED='1')
-    return subprocess.Popen([sys.executable, '-m', 'vsa_arm_control.cli', *argv], env=env,
+    return subprocess.Popen([sys.executable, '-m', 'vsa_arm_bringup.cli', *argv], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

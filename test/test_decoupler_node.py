@@ -22,7 +22,7 @@ from vsa_arm_control.decoupler import Decoupler, FLAG_HOLDING, FLAG_STIFFNESS_AD
 from vsa_arm_control.decoupler_node import DecouplerNode, STATUS_FIELDS
 from vsa_arm_control.model import ArmParams, MOTORS
 from vsa_arm_control.ros_common import joint_state
-from vsa_arm_control.testing import RosHarness
+from vsa_arm_bringup.testing import RosHarness
 
 P = ArmParams()
 NODE = '/vsa_arm/decoupler'

@@ -4,8 +4,9 @@ In-process (SuiteHarness, what users' own integration tests do): for several
 feasible (q_d, K_d) on both joints with gravity compensation the arm settles
 with |q - q_d| <= 0.01 rad and joint_stiffness within 2 % of K_d; a stiffness
 change through the parameter service mid-motion is slewed, never a jump.
-As processes (vsa_arm_launch): a client in this process sets stiffness, sends
-setpoints and sees the arm get there; SIGINT stops every process, none left.
+As processes (vsa_arm_launch): an ArmClient in this process waits for the suite,
+sets stiffness, sends setpoints and sees the arm get there (and the decoupler
+report the stiffness); SIGINT stops every process, none left.
 """
 
 import os
@@ -16,8 +17,8 @@ import time
 
 import pytest
 
+from vsa_arm_bringup.testing import RosHarness, SuiteHarness
 from vsa_arm_control.decoupler_node import STATUS_FIELDS
-from vsa_arm_control.testing import RosHarness, SuiteHarness
 
 CASES = [  # q_d [rad], K_d [N m/rad] for (shoulder, elbow)
     ((0.6, 0.3), (6.0, 4.0)),
@@ -105,36 +106,24 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
         env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id),
                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         launcher = subprocess.Popen(
-            [sys.executable, '-m', 'vsa_arm_control.launch', '--quiet'], env=env,
+            [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet'], env=env,
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         children = []
         try:
-            probe = ros.probe()
-            from sensor_msgs.msg import JointState
-            from std_msgs.msg import Float64MultiArray
-            states = probe.listen('joint_states', JointState, keep=10)
-            stiffness = probe.listen('joint_stiffness', Float64MultiArray, keep=10)
-            status = probe.listen('decoupler/status', Float64MultiArray, keep=10)
-            assert ros.spin_until(lambda: states and status, timeout=30.0), 'suite did not start'
+            arm = ros.client                   # an ArmClient on the harness' executor
+            arm.wait_until_ready(timeout=30.0)
             children = _children(launcher.pid)
             assert len(children) == 6
-            result = ros.set_parameters('/vsa_arm/decoupler', {'shoulder.stiffness': 7.0,
-                                                               'elbow.stiffness': 3.5})
-            assert all(r.successful for r in result)
-            pub = probe.publisher('joint_setpoint', JointState)
-            ros.wait_for_subscribers(pub)
-            pub.publish(JointState(name=['shoulder', 'elbow'], position=[0.7, -0.3]))
-
-            def there():
-                q = dict(zip(states[-1].name, states[-1].position))
-                k = stiffness[-1].data if stiffness else [0, 0]
-                return abs(q['shoulder'] - 0.7) < 0.01 and abs(q['elbow'] + 0.3) < 0.01 \
-                    and abs(k[0] - 7.0) < 0.14 and abs(k[1] - 3.5) < 0.07
-            assert ros.spin_until(there, timeout=30.0), \
-                f'arm at {list(states[-1].position)}, K {list(stiffness[-1].data)}'
-            n = len(STATUS_FIELDS)
-            assert status[-1].data[2] == pytest.approx(7.0)          # effective K
-            assert status[-1].data[n + 2] == pytest.approx(3.5)
+            result = arm.set_stiffness(shoulder=7.0, elbow=3.5)
+            assert all(r.successful for r in result), [r.reason for r in result]
+            arm.send_setpoint(shoulder=0.7, elbow=-0.3)
+            assert arm.wait_until_at({'shoulder': 0.7, 'elbow': -0.3}, tol=0.01,
+                                     stiffness={'shoulder': 7.0, 'elbow': 3.5}, hold=0.2,
+                                     timeout=30.0), \
+                f'arm at {arm.positions()}, K {arm.stiffness()}'
+            status = arm.spin_until(arm.decoupler_status, timeout=10.0)
+            assert status['shoulder']['stiffness_effective'] == pytest.approx(7.0)
+            assert status['elbow']['stiffness_effective'] == pytest.approx(3.5)
         finally:
             launcher.send_signal(signal.SIGINT)
             try:

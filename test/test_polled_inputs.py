@@ -14,7 +14,7 @@ from std_msgs.msg import Float64MultiArray
 import pytest
 
 from vsa_arm_control.ros_common import PolledInputs, float_array, latest_value_qos
-from vsa_arm_control.testing import RosHarness
+from vsa_arm_bringup.testing import RosHarness
 
 EXECUTORS = ['events', 'single']
 

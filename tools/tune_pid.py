@@ -137,7 +137,7 @@ def latency(args):
 
     from sensor_msgs.msg import JointState
     from vsa_arm_control.ros_common import joint_state
-    from vsa_arm_control.testing import RosHarness, isolate_environment
+    from vsa_arm_bringup.testing import RosHarness, isolate_environment
 
     isolate_environment()
     motors = ['shoulder_m1', 'shoulder_m2', 'elbow_m1', 'elbow_m2']

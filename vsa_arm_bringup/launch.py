@@ -1,0 +1,265 @@
+"""``vsa_arm_launch``: start the vsa_arm suite (simulated arm by default).
+
+    vsa_arm_launch                      # decoupler, 4 x motor_pid, joint_sim in /vsa_arm
+    vsa_arm_launch --demo               # ... and move the arm through a few poses
+    vsa_arm_launch --single-process     # all nodes in one process, one executor
+    vsa_arm_launch --params-file my.yaml --quiet
+
+``launch``/``launch_ros`` are not on PyPI, so this is plain Python. Each node
+runs as ``python -m <module> --ros-args -r __ns:=... -r __node:=...
+--params-file ...``, exactly what ``ros2 run vsa_arm <exe>`` would be given.
+The node death policy (``--on-exit``) is vsa_arm_bringup.supervise's.
+
+One suite per domain and namespace: the launcher refuses to start when
+another vsa_arm_launch on this machine holds the same ROS_DOMAIN_ID and
+namespace, or when a node of the suite (decoupler, a PID, joint_sim,
+vsa_arm_launch) of that namespace shows up within CONFLICT_WAIT s of
+discovery; it names what it saw and how to choose another domain or namespace.
+
+Signals: SIGINT/SIGTERM stop the suite: each node gets SIGINT (its clean
+shutdown), then SIGTERM after ``--stop-timeout`` s, then SIGKILL. Children also
+get SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG), so none is left
+behind.
+
+Discovery: ROS_DOMAIN_ID is honoured (or ``--domain-id``). An unset or empty
+ROS_AUTOMATIC_DISCOVERY_RANGE becomes LOCALHOST (vsa_arm_bringup.environment);
+to run across machines set ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (same
+domain id on every machine).
+
+The status line and ``--demo`` go through an ArmClient on the launcher's own
+node, whose inputs are polled (taken when a line is printed or a pose is
+sent, not handled at the sim's 1 kHz); every wait of that client also checks
+the node processes, so a death is reported within one spin step.
+"""
+
+import argparse
+import math
+import os
+import signal
+import socket
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from vsa_arm_control.config import NAMESPACE, find_params_file
+from vsa_arm_control.model import JOINTS
+from vsa_arm_control.ros_common import EXECUTOR_ENV, PolledInputs, make_executor
+
+from .client import ArmClient, ArmError
+from .environment import DOMAIN_ID, default_discovery_range, domain_id
+from .suite import LAUNCHER_NODE, build_in_process, suite
+from .supervise import InProcessSuite, ProcessSuite, report
+
+CONFLICT_WAIT = 2.0      # s of discovery in which a running suite must show up
+DEMO_PERIOD = 4.0        # s per demo pose
+DEMO_POSES = (  # (q_shoulder, q_elbow [rad], K_shoulder, K_elbow [N m/rad])
+    (0.6, 0.3, 6.0, 4.0),
+    (1.0, -0.4, 8.0, 3.0),
+    (0.3, 0.6, 4.0, 6.0),
+    (0.0, 0.0, 5.0, 5.0),
+)
+
+
+class Stop(Exception):
+    """Raised by the signal handlers to leave the main loop."""
+
+
+class SuiteFailed(Exception):
+    """A node died or stalled and the policy says stop; args[0] is the exit code."""
+
+
+def _on_signal(signum, _frame):
+    raise Stop(signal.Signals(signum).name)
+
+
+class MonitorNode(PolledInputs, Node):
+    """The launcher's own node: ArmClient streams on it are polled."""
+
+    def __init__(self, context, namespace):
+        super().__init__(LAUNCHER_NODE, namespace=namespace, context=context)
+
+
+class Dashboard:
+    """The status line (q, K per joint) and the --demo poses, through an ArmClient."""
+
+    def __init__(self, client, demo=False, quiet=False):
+        self.client = client
+        self.demo = demo
+        self.quiet = quiet
+        self.tty = sys.stdout.isatty()
+        self.period = 0.25 if self.tty else 2.0
+        self.next_line = self.next_pose = 0.0
+        self.pose = 0
+
+    def line(self):
+        q, k = self.client.positions(), self.client.stiffness() or {}
+        if q is None:
+            return 'waiting for joint_states ...'
+        return ' | '.join(
+            f'{j} q={q.get(j, math.nan):+.3f} rad K='
+            + (f'{k[j]:5.2f}' if j in k else '  -  ') + ' N m/rad' for j in JOINTS)
+
+    def tick(self):
+        now = time.monotonic()
+        if not self.quiet and now >= self.next_line:
+            self.next_line = now + self.period
+            sys.stdout.write('\r' + self.line().ljust(78) if self.tty else self.line() + '\n')
+            sys.stdout.flush()
+        if self.demo and now >= self.next_pose:
+            self.next_pose = now + (self._demo_step() or 0.25)
+
+    def _demo_step(self):
+        """Send the next pose once the suite is ready; returns the time to the next one."""
+        if not self.client.is_ready():
+            return None
+        qs, qe, ks, ke = DEMO_POSES[self.pose % len(DEMO_POSES)]
+        self.pose += 1
+        try:
+            for result in self.client.set_stiffness(dict(zip(JOINTS, (ks, ke)))):
+                if not result.successful:
+                    report(f'demo: stiffness refused: {result.reason}')
+            self.client.send_setpoint(dict(zip(JOINTS, (qs, qe))))
+        except ArmError as e:
+            report(f'demo: {e}')
+        if not self.tty:
+            report(f'demo: q_d = ({qs}, {qe}) rad, K_d = ({ks}, {ke}) N m/rad')
+        return DEMO_PERIOD
+
+
+def claim_suite(namespace):
+    """This machine's claim on (ROS_DOMAIN_ID, namespace): a bound abstract unix
+    socket, released when the process ends; None if another launcher holds it."""
+    if not sys.platform.startswith('linux'):
+        return True   # no abstract sockets: the graph check alone decides
+    claim = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        claim.bind(f'\0vsa_arm_launch domain={domain_id()} namespace={namespace.rstrip("/")}')
+    except OSError:
+        claim.close()
+        return None
+    return claim
+
+
+def running_suite_nodes(client, timeout=CONFLICT_WAIT):
+    """Nodes of a suite already running in the client's namespace, seen within
+    ``timeout`` s (our own launcher node left out, a second one kept)."""
+    wanted = {client.resolve_node(n) for n in [LAUNCHER_NODE, *(s.name for s in suite())]}
+    return client.spin_until(lambda: [n for n in client.node_names() if n in wanted],
+                             timeout) or []
+
+
+def refusal(namespace, seen):
+    what = f'nodes of it are up: {", ".join(seen)}' if seen else \
+        'another vsa_arm_launch on this machine runs it'
+    return (f'a vsa_arm suite already runs in namespace {namespace} on '
+            f'{DOMAIN_ID}={domain_id()} ({what}). Stop it, or start this one on another '
+            f'domain (--domain-id N or {DOMAIN_ID}=N) or namespace (--namespace /other)')
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(
+        prog='vsa_arm_launch', description=__doc__.split('\n\n')[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='See the module docstring / README for the node death policy and signals.')
+    parser.add_argument('--params-file', help='ROS params file (default: the installed '
+                        'config/vsa_arm.yaml)')
+    parser.add_argument('--namespace', default=NAMESPACE)
+    parser.add_argument('--single-process', action='store_true',
+                        help='all nodes in this process on one executor')
+    parser.add_argument('--demo', action='store_true',
+                        help='move the arm through a few poses and stiffnesses, 4 s each')
+    parser.add_argument('--quiet', action='store_true', help='no live status line')
+    parser.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the whole suite')
+    parser.add_argument('--executor', choices=('events', 'single'),
+                        help=f'executor for every node (default: ${EXECUTOR_ENV} or events)')
+    parser.add_argument('--on-exit', choices=('stop', 'restart'), default='stop',
+                        help='when a node exits: stop everything (default) or restart it')
+    parser.add_argument('--max-restarts', type=int, default=3)
+    parser.add_argument('--stop-timeout', type=float, default=5.0,
+                        help='seconds a node gets to shut down on SIGINT')
+    parser.add_argument('--duration', type=float, default=0.0,
+                        help='stop after this many seconds (0 = run until Ctrl-C)')
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    default_discovery_range()
+    if args.domain_id is not None:
+        os.environ[DOMAIN_ID] = str(args.domain_id)
+    if args.executor:
+        os.environ[EXECUTOR_ENV] = args.executor
+    params_file = args.params_file or str(find_params_file())
+    namespace = args.namespace
+    claim = claim_suite(namespace)
+    if claim is None:
+        report(refusal(namespace, []))
+        return 1
+
+    context = rclpy.context.Context()
+    executor = None
+    nodes = []
+    running = None
+    code = 0
+
+    def supervise():
+        failed = running.poll() if running is not None else None
+        if failed is not None:
+            raise SuiteFailed(failed)
+    try:
+        signal.signal(signal.SIGINT, _on_signal)
+        signal.signal(signal.SIGTERM, _on_signal)
+        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        executor = make_executor(context)
+        nodes.append(MonitorNode(context, namespace))
+        executor.add_node(nodes[0])
+        client = ArmClient(nodes[0], executor, namespace=namespace, on_spin=supervise)
+        seen = running_suite_nodes(client)
+        if seen:
+            report(refusal(namespace, seen))
+            return 1
+        if args.single_process:
+            running = InProcessSuite(build_in_process(context, namespace))
+            for node in running.nodes:
+                executor.add_node(node)
+            nodes += running.nodes
+        else:
+            running = ProcessSuite(suite(), namespace, params_file, args.on_exit,
+                                   args.max_restarts, args.stop_timeout)
+            running.start()
+        mode = 'one process' if args.single_process else f'{len(suite())} processes'
+        print(f'[vsa_arm_launch] {len(suite())} nodes in {namespace} ({mode}), '
+              f'{DOMAIN_ID}={domain_id()}, params {params_file}; Ctrl-C stops',
+              file=sys.stderr)
+        dashboard = Dashboard(client, demo=args.demo, quiet=args.quiet)
+        # A /diagnostics watcher will call running.stalled(name, detail) from here.
+        end = time.monotonic() + args.duration if args.duration > 0 else math.inf
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+            supervise()
+            dashboard.tick()
+    except SuiteFailed as failed:
+        code = failed.args[0]
+    except Stop as stop:
+        report(f'{stop}: stopping')
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if running is not None:
+            running.stop()
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        if sys.stdout.isatty():
+            print()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
