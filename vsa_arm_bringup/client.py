@@ -91,8 +91,8 @@ class ArmClient(RosClient):
         """Spin until ``missing()`` is empty; ArmError naming what is missing otherwise."""
         timeout = self._t(timeout)
         if not self.spin_until(self.is_ready, timeout):
-            raise ArmError(f'suite not ready within {timeout} s: no '
-                           f'{", no ".join(self.missing())}; {self.hint()}')
+            raise ArmError(f'suite not ready within {timeout} s, missing: '
+                           f'{"; ".join(self.missing())}; {self.hint()}')
 
     def wait_until_at(self, positions, tol=0.01, stiffness=None, k_rtol=0.02, hold=0.5,
                       timeout=20.0):

@@ -13,8 +13,9 @@ The node death policy (``--on-exit``) is vsa_arm_bringup.supervise's.
 One suite per domain and namespace: the launcher refuses to start when
 another vsa_arm_launch on this machine holds the same ROS_DOMAIN_ID and
 namespace, or when a node of the suite (decoupler, a PID, joint_sim,
-vsa_arm_launch) of that namespace shows up within CONFLICT_WAIT s of
-discovery; it names what it saw and how to choose another domain or namespace.
+vsa_arm_launch) of that namespace shows up within ``--discovery-wait`` s
+(default: one DDS resend period, 3 s; the wait ends at the first such node);
+it names what it saw and how to choose another domain or namespace.
 
 Signals: SIGINT/SIGTERM stop the suite: each node gets SIGINT (its clean
 shutdown), then SIGTERM after ``--stop-timeout`` s, then SIGKILL. Children also
@@ -50,10 +51,11 @@ from vsa_arm_control.ros_common import EXECUTOR_ENV, PolledInputs, make_executor
 
 from .client import ArmClient, ArmError
 from .environment import DOMAIN_ID, default_discovery_range, domain_id
+from .graph import QUIET_FLOOR
 from .suite import LAUNCHER_NODE, build_in_process, suite
 from .supervise import InProcessSuite, ProcessSuite, report
 
-CONFLICT_WAIT = 2.0      # s of discovery in which a running suite must show up
+CONFLICT_WAIT = QUIET_FLOOR   # s of discovery in which a running suite must show up
 DEMO_PERIOD = 4.0        # s per demo pose
 DEMO_POSES = (  # (q_shoulder, q_elbow [rad], K_shoulder, K_elbow [N m/rad])
     (0.6, 0.3, 6.0, 4.0),
@@ -180,6 +182,9 @@ def parse_args(argv=None):
     parser.add_argument('--max-restarts', type=int, default=3)
     parser.add_argument('--stop-timeout', type=float, default=5.0,
                         help='seconds a node gets to shut down on SIGINT')
+    parser.add_argument('--discovery-wait', type=float, default=CONFLICT_WAIT, metavar='S',
+                        help='seconds to look for a suite already running in the '
+                             'namespace before starting (default: %(default)s)')
     parser.add_argument('--duration', type=float, default=0.0,
                         help='stop after this many seconds (0 = run until Ctrl-C)')
     return parser.parse_args(argv)
@@ -218,7 +223,7 @@ def main(argv=None):
         nodes.append(MonitorNode(context, namespace))
         executor.add_node(nodes[0])
         client = ArmClient(nodes[0], executor, namespace=namespace, on_spin=supervise)
-        seen = running_suite_nodes(client)
+        seen = running_suite_nodes(client, args.discovery_wait)
         if seen:
             report(refusal(namespace, seen))
             return 1

@@ -19,8 +19,9 @@ from .suite import overrides_file
 
 
 def report(message):
-    """One line of the launcher's own log, on stderr (below the status line)."""
-    print(f'\n[vsa_arm_launch] {message}', file=sys.stderr, flush=True)
+    """One line of the launcher's own log, on stderr (below a live status line)."""
+    start = '\n' if sys.stdout.isatty() else ''
+    print(f'{start}[vsa_arm_launch] {message}', file=sys.stderr, flush=True)
 
 
 def describe_exit(code) -> str:

@@ -1,0 +1,189 @@
+"""vsa_arm_launch as processes, and ``vsa_arm nodes/topics`` against it under load.
+
+Pins:
+- an empty ROS_AUTOMATIC_DISCOVERY_RANGE reaches every node as LOCALHOST
+  (not rcl's '' = subnet-wide multicast discovery);
+- ``vsa_arm nodes`` / ``topics``, run while a busy loop competes with the suite
+  for the CPU, list all 7 nodes and the suite's topics, or say on stderr that
+  the list may be incomplete and exit 1; never an incomplete list with exit 0;
+- a second launcher on the same domain and namespace refuses to start, says
+  why and how to pick another domain or namespace, and leaves the first one
+  running; one next to a suite that no launcher runs (nodes in this process)
+  refuses too, naming the nodes it saw; another namespace starts;
+- a node that dies is named with its signal, and the suite stops with exit 1;
+- the stall hook applies the same policy (restart, or stop with exit 1).
+The launched suite is shared by the tests of this module; the last one kills
+a node of it.
+"""
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import pytest
+
+from vsa_arm_bringup.client import ArmClient
+from vsa_arm_bringup.suite import NodeSpec, suite
+from vsa_arm_bringup.supervise import ProcessSuite
+from vsa_arm_bringup.testing import reserved_domain
+from vsa_arm_control.config import find_params_file
+from vsa_arm_control.decoupler_node import DecouplerNode
+
+WAIT = 60.0    # s, bounds a failure only
+SUITE_NODES = sorted([f'/vsa_arm/{s.name}' for s in suite()] + ['/vsa_arm/vsa_arm_launch'])
+SUITE_TOPICS = ['/vsa_arm/joint_setpoint', '/vsa_arm/joint_states', '/vsa_arm/motor_command',
+                '/vsa_arm/motor_setpoint', '/vsa_arm/motor_states']
+BUSY_LOOP = 'while True: pass'
+
+
+def launcher(env, *args, **kwargs):
+    return subprocess.Popen([sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', *args],
+                            env=env, stdout=subprocess.DEVNULL, text=True, **kwargs)
+
+
+def children(pid):
+    """PIDs whose parent is pid (from /proc)."""
+    out = []
+    for entry in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
+                    out.append(int(entry))
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
+def proc_file(pid, name):
+    with open(f'/proc/{pid}/{name}', 'rb') as f:
+        return [item.decode() for item in f.read().split(b'\0') if item]
+
+
+@pytest.fixture(scope='module')
+def launched():
+    """A suite started by vsa_arm_launch with ROS_AUTOMATIC_DISCOVERY_RANGE='' and a
+    client that has seen all its nodes: (launcher, env, client, stderr file)."""
+    with contextlib.ExitStack() as stack:
+        domain_id = stack.enter_context(reserved_domain())
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='')
+        log = stack.enter_context(tempfile.TemporaryFile('w+'))
+        proc = launcher(env, stderr=log)
+        try:
+            arm = stack.enter_context(ArmClient(domain_id=domain_id, timeout=WAIT))
+            assert arm.spin_until(lambda: set(SUITE_NODES) <= set(arm.node_names())), \
+                f'suite not up; seen {arm.node_names()}'
+            yield proc, env, arm, log
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=30.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def test_an_empty_discovery_range_reaches_every_node_as_localhost(launched):
+    proc, _env, _arm, _log = launched
+    nodes = children(proc.pid)
+    assert len(nodes) == len(suite())
+    for pid in nodes:
+        assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in proc_file(pid, 'environ')
+
+
+def test_nodes_and_topics_are_complete_under_cpu_load(launched):
+    _proc, env, _arm, _log = launched
+    busy = subprocess.Popen([sys.executable, '-c', BUSY_LOOP])
+    try:
+        cli = [sys.executable, '-m', 'vsa_arm_bringup.cli']
+        runs = [subprocess.Popen([*cli, verb, '--timeout', '40'], env=env, text=True,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                for verb in ('nodes', 'nodes', 'nodes', 'topics')]
+        results = [(*run.communicate(timeout=120), run.returncode) for run in runs]
+    finally:
+        busy.kill()
+        busy.wait()
+    complete = 0
+    for (out, err, rc), verb in zip(results, ('nodes', 'nodes', 'nodes', 'topics')):
+        if rc != 0:
+            assert 'may be incomplete' in err, err
+            continue
+        complete += 1
+        if verb == 'nodes':
+            assert out.split() == SUITE_NODES, err
+        else:
+            listed = [line.split()[0] for line in out.splitlines()]
+            assert set(SUITE_TOPICS) <= set(listed), err
+    assert complete >= 1, results
+
+
+def test_a_second_launcher_on_the_same_domain_and_namespace_refuses(launched):
+    proc, env, arm, _log = launched
+    second = subprocess.run([sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet'],
+                            env=env, capture_output=True, text=True, timeout=WAIT)
+    assert second.returncode == 1
+    assert (f'already runs in namespace /vsa_arm on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}'
+            in second.stderr)
+    assert '--domain-id N or ROS_DOMAIN_ID=N' in second.stderr
+    assert '--namespace' in second.stderr
+    assert proc.poll() is None
+    assert '/vsa_arm/decoupler' in arm.node_names()
+
+
+def test_a_launcher_in_another_namespace_starts(launched):
+    _proc, env, _arm, _log = launched
+    other = subprocess.run([sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet',
+                            '--namespace', '/other_arm', '--duration', '1'],
+                           env=env, capture_output=True, text=True, timeout=WAIT)
+    assert other.returncode == 0, other.stderr[-2000:]
+    assert '6 nodes in /other_arm' in other.stderr
+
+
+def test_a_launcher_next_to_nodes_of_a_suite_names_them(ros):
+    ros.add(DecouplerNode, namespace='/vsa_arm')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id))
+    # The wait ends at the first suite node seen: a generous bound costs nothing.
+    proc = launcher(env, '--discovery-wait', str(WAIT / 2), stderr=subprocess.PIPE)
+    try:
+        _out, err = proc.communicate(timeout=WAIT)
+    finally:
+        proc.kill()
+    assert proc.returncode == 1
+    assert 'nodes of it are up: /vsa_arm/decoupler' in err
+    assert '6 nodes in' not in err                 # it never started its own
+
+
+def test_the_stall_hook_restarts_or_stops_by_policy(capsys):
+    spec = NodeSpec('shoulder_m1_pid', 'vsa_arm_control.motor_pid_node', 'MotorPidNode',
+                    {'motor': 'shoulder_m1'})
+    running = ProcessSuite([spec], '/stall_test', str(find_params_file()), on_exit='restart',
+                           max_restarts=1, stop_timeout=5.0)
+    try:
+        running.start()
+        first = running.procs[spec.name]
+        assert running.stalled(spec.name, 'no motor_states for 0.1 s') is None
+        assert first.poll() is not None and running.procs[spec.name] is not first
+        assert running.procs[spec.name].poll() is None
+        assert running.stalled(spec.name, 'no motor_states for 0.1 s') == 1
+    finally:
+        running.stop()
+    err = capsys.readouterr().err
+    assert 'shoulder_m1_pid stalled: no motor_states for 0.1 s; restart 1/1' in err
+    assert 'shoulder_m1_pid stalled: no motor_states for 0.1 s; stopping the suite' in err
+
+
+def test_the_launcher_names_a_node_that_died_and_stops(launched):
+    proc, _env, _arm, log = launched
+    victim = next(pid for pid in children(proc.pid)
+                  if '__node:=shoulder_m1_pid' in proc_file(pid, 'cmdline'))
+    others = [pid for pid in children(proc.pid) if pid != victim]
+    os.kill(victim, signal.SIGKILL)
+    assert proc.wait(timeout=WAIT) == 1
+    log.seek(0)
+    assert 'shoulder_m1_pid was killed by SIGKILL; stopping the suite' in log.read()
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end and any(os.path.exists(f'/proc/{p}') for p in others):
+        time.sleep(0.05)
+    assert not [p for p in others if os.path.exists(f'/proc/{p}')]

@@ -1,0 +1,88 @@
+"""vsa_arm_bringup.testing and the run's isolation: test runs cannot collide.
+
+Pins: a reserved ROS domain holds domain_coordinator's local port for that id
+until released (another process cannot take the id meanwhile, and gets a
+different one); nested reservations differ; this run's exported ROS_DOMAIN_ID
+and a harness' domain are reserved and differ; importing the bringup modules
+changes no environment variable; an unset or empty
+ROS_AUTOMATIC_DISCOVERY_RANGE becomes LOCALHOST, a chosen range or the legacy
+ROS_LOCALHOST_ONLY is left alone.
+"""
+
+import os
+import socket
+import subprocess
+import sys
+
+from domain_coordinator.impl import PORT_BASE
+import pytest
+
+from vsa_arm_bringup.environment import default_discovery_range
+from vsa_arm_bringup.testing import RosHarness, reserved_domain
+
+OTHER_RUN = """
+from vsa_arm_bringup.testing import reserved_domain
+with reserved_domain() as domain_id:
+    print(domain_id, flush=True)
+"""
+
+
+def port_free(port):
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        probe.bind(('', port))
+        return True
+    except OSError:
+        return False
+    finally:
+        probe.close()
+
+
+def test_a_reserved_domain_holds_its_port_until_released():
+    with reserved_domain() as domain_id:
+        assert 1 <= domain_id <= 100
+        assert not port_free(PORT_BASE + domain_id)
+    assert port_free(PORT_BASE + domain_id)
+
+
+def test_another_process_gets_another_domain_while_one_is_held():
+    with reserved_domain() as mine, reserved_domain() as second:
+        assert mine != second
+        other = subprocess.run([sys.executable, '-c', OTHER_RUN], capture_output=True,
+                               text=True, timeout=60, check=True)
+        assert int(other.stdout) not in (mine, second)
+
+
+def test_the_run_and_each_harness_have_their_own_reserved_domain(run_domain_id):
+    assert os.environ['ROS_DOMAIN_ID'] == str(run_domain_id)
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert not port_free(PORT_BASE + run_domain_id)
+    with RosHarness() as ros:
+        assert ros.domain_id != run_domain_id
+        assert ros.context.get_domain_id() == ros.domain_id
+        assert not port_free(PORT_BASE + ros.domain_id)
+
+
+def test_importing_the_bringup_modules_changes_no_environment():
+    code = ('import os; before = dict(os.environ); '
+            'import vsa_arm_bringup.testing, vsa_arm_bringup.cli, vsa_arm_bringup.launch; '
+            'print(dict(os.environ) == before)')
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                         text=True, timeout=60, check=True).stdout
+    assert out.strip() == 'True'
+
+
+@pytest.mark.parametrize('environ, expected', [
+    ({}, 'LOCALHOST'),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': ''}, 'LOCALHOST'),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, 'SUBNET'),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF'}, 'OFF'),
+    ({'ROS_LOCALHOST_ONLY': '1'}, None),
+    ({'ROS_LOCALHOST_ONLY': '', 'ROS_AUTOMATIC_DISCOVERY_RANGE': ''}, 'LOCALHOST'),
+])
+def test_discovery_range_default(environ, expected):
+    environ = dict(environ)
+    default_discovery_range(environ)
+    assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
