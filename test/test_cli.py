@@ -414,6 +414,22 @@ def test_nodes_and_topics(ros, run):
     assert '/vsa_arm/joint_stiffness [std_msgs/msg/Float64MultiArray]' in out.splitlines()
 
 
+def test_nodes_and_topics_say_so_when_the_graph_has_not_settled(ros, run):
+    # One resend period (3 s) without change is the least that counts as settled.
+    ros.add(StandInDecoupler)
+    for verb in ('nodes', 'topics'):
+        rc, out, err = run(verb, '--timeout', '1')
+        assert rc == 1
+        assert 'the list may be incomplete' in err
+        assert '/vsa_arm/decoupler' in out or '/vsa_arm/joint_setpoint' in out
+
+
+def test_nodes_without_any_node_exits_1(run):
+    rc, out, err = run('nodes', '--timeout', '1')
+    assert (rc, out) == (1, '')
+    assert 'no node found within 1.0 s (ROS_DOMAIN_ID=' in err
+
+
 # --- as a process: ROS_DOMAIN_ID, exit codes, Ctrl-C ------------------------------
 
 def cli_process(ros, *argv):

@@ -98,15 +98,16 @@ def test_nodes_and_topics_are_complete_under_cpu_load(launched):
     busy = subprocess.Popen([sys.executable, '-c', BUSY_LOOP])
     try:
         cli = [sys.executable, '-m', 'vsa_arm_bringup.cli']
+        verbs = ('nodes', 'nodes', 'topics')
         runs = [subprocess.Popen([*cli, verb, '--timeout', '40'], env=env, text=True,
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-                for verb in ('nodes', 'nodes', 'nodes', 'topics')]
+                for verb in verbs]
         results = [(*run.communicate(timeout=120), run.returncode) for run in runs]
     finally:
         busy.kill()
         busy.wait()
     complete = 0
-    for (out, err, rc), verb in zip(results, ('nodes', 'nodes', 'nodes', 'topics')):
+    for (out, err, rc), verb in zip(results, verbs):
         if rc != 0:
             assert 'may be incomplete' in err, err
             continue

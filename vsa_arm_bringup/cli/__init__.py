@@ -70,8 +70,8 @@ def build_parser():
                "'{data: [0.5, 0.0]}'\n"
                '  vsa_arm param set decoupler gravity_compensation false\n\n'
                'ROS_DOMAIN_ID is honoured; discovery is localhost-only unless\n'
-               'ROS_AUTOMATIC_DISCOVERY_RANGE is set. Exit codes: 0 ok, 1 refused/timeout/\n'
-               'incomplete, 2 usage, 130 interrupted.')
+               'ROS_AUTOMATIC_DISCOVERY_RANGE is set to a value. Exit codes: 0 ok,\n'
+               '1 refused/timeout/incomplete, 2 usage, 130 interrupted.')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for verb in VERBS:
         name = verb.__name__.rpartition('.')[2]

@@ -73,10 +73,11 @@ def message_type(type_name):
         raise UsageError(str(e)) from None
 
 
-def parse_assignments(items, unit):
-    """``['shoulder=0.5', ...]`` -> {'shoulder': 0.5}; finite floats, no repeats, not empty."""
+def joint_values(args, unit):
+    """``args.joints`` (``['shoulder=0.5', ...]``) -> {'shoulder': 0.5}; finite floats,
+    no repeats, at least one (UsageError otherwise)."""
     values = {}
-    for item in items:
+    for item in args.joints:
         name, sep, text = item.partition('=')
         name = name.strip()
         if not sep or not name:
@@ -110,5 +111,5 @@ def seconds(text):
 
 
 __all__ = ['ArmError', 'CliError', 'UsageError', 'client', 'count', 'message_type',
-           'node_name', 'parse_assignments', 'seconds', 'settled_graph', 'topic_name',
+           'joint_values', 'node_name', 'seconds', 'settled_graph', 'topic_name',
            'GRAPH_TIMEOUT', 'TIMEOUT']

@@ -1,4 +1,4 @@
-"""list nodes, like ros2 node list"""
+"""list nodes, like ros2 node list, once the graph has settled (>= 3 s)"""
 
 from .base import GRAPH_TIMEOUT, client, settled_graph
 

@@ -1,8 +1,9 @@
 """send a joint position setpoint q_d [rad] on joint_setpoint"""
 
-from .base import client, parse_assignments
+from .base import client, joint_values
 
 EXAMPLES = ['vsa_arm setpoint shoulder=0.5 elbow=0.2', 'vsa_arm setpoint elbow=-0.3']
+UNIT = 'rad'
 
 
 def add_arguments(p):
@@ -10,8 +11,7 @@ def add_arguments(p):
 
 
 def main(args):
-    values = parse_assignments(args.joints, 'rad')
     with client(args) as arm:
-        arm.send_setpoint(values)
-    print('joint setpoint sent: ' + ', '.join(f'{n}={v:g} rad' for n, v in values.items()))
+        sent = arm.send_setpoint(joint_values(args, UNIT))
+    print('joint setpoint sent: ' + ', '.join(f'{n}={v:g} {UNIT}' for n, v in sent.items()))
     return 0

@@ -1,6 +1,6 @@
 """set the joint stiffness K_d [N m/rad] (decoupler <joint>.stiffness)"""
 
-from .base import client, parse_assignments
+from .base import client, joint_values
 from .param import print_results
 
 EXAMPLES = ['vsa_arm stiffness shoulder=6.0', 'vsa_arm stiffness shoulder=6.0 elbow=4.0']
@@ -11,7 +11,7 @@ def add_arguments(p):
 
 
 def main(args):
-    values = parse_assignments(args.joints, 'N m/rad')
+    stiffness = joint_values(args, 'N m/rad')
     with client(args) as arm:
-        results = arm.set_stiffness(values)
-    return 0 if print_results([f'{j}.stiffness' for j in values], results) else 1
+        ok = print_results([f'{j}.stiffness' for j in stiffness], arm.set_stiffness(stiffness))
+    return 0 if ok else 1

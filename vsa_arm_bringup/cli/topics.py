@@ -1,4 +1,4 @@
-"""list topics with their types, like ros2 topic list -t"""
+"""list topics with their types, like ros2 topic list -t, once the graph has settled"""
 
 from .base import GRAPH_TIMEOUT, client, settled_graph
 
