@@ -1,4 +1,4 @@
-"""one line per joint: q, dq, tau_E and K"""
+"""one line per joint: q, dq, tau_E and K, and the decoupler's status"""
 
 import math
 import sys
@@ -12,7 +12,6 @@ from .base import client, seconds
 EXAMPLES = ['vsa_arm status', 'vsa_arm status --watch --period 0.2']
 STREAMS = {'joint_states': JointState, 'joint_stiffness': Float64MultiArray,
            'decoupler/status': Float64MultiArray}
-REQUIRED = ('joint_states', 'joint_stiffness')
 
 
 def add_arguments(p):
@@ -25,7 +24,7 @@ def report(arm, stale_after):
     """Lines for ``status`` from the newest messages, and what is missing."""
     latest = {name: arm.latest(name, cls) for name, cls in STREAMS.items()}
     missing = []
-    for name in REQUIRED:
+    for name in STREAMS:
         topic = arm.resolve(name)
         age = arm.age(name)
         if latest[name] is None:
@@ -58,14 +57,10 @@ def report(arm, stale_after):
 def main(args):
     try:
         with client(args) as arm:
-            def complete():
-                wanted = list(REQUIRED)
-                if arm.node.count_publishers(arm.resolve('decoupler/status')):
-                    wanted.append('decoupler/status')
-                return all(arm.latest(n, STREAMS[n]) is not None for n in wanted)
             for name, cls in STREAMS.items():
                 arm.stream(name, cls)
-            arm.spin_until(complete, args.timeout)
+            arm.spin_until(lambda: all(arm.latest(n, c) is not None for n, c in STREAMS.items()),
+                           args.timeout)
             while True:
                 lines, missing = report(arm, args.watch and 3 * args.period)
                 if args.watch and sys.stdout.isatty():
