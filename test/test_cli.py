@@ -29,6 +29,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -414,14 +415,23 @@ def test_nodes_and_topics(ros, run):
     assert '/vsa_arm/joint_stiffness [std_msgs/msg/Float64MultiArray]' in out.splitlines()
 
 
-def test_nodes_and_topics_say_so_when_the_graph_has_not_settled(ros, run):
-    # One resend period (3 s) without change is the least that counts as settled.
-    ros.add(StandInDecoupler)
-    for verb in ('nodes', 'topics'):
-        rc, out, err = run(verb, '--timeout', '1')
-        assert rc == 1
-        assert 'the list may be incomplete' in err
-        assert '/vsa_arm/decoupler' in out or '/vsa_arm/joint_setpoint' in out
+@pytest.mark.parametrize('verb', ['nodes', 'topics'])
+def test_nodes_and_topics_say_so_when_the_graph_keeps_changing(ros, run, verb):
+    decoupler = ros.add(StandInDecoupler)
+    churn = []
+
+    def change_the_graph():        # a publisher that comes and goes every 0.2 s
+        now = time.monotonic()
+        if not churn or now - churn[-1][1] >= 0.2:
+            if churn and churn[-1][0] is not None:
+                decoupler.destroy_publisher(churn[-1][0])
+                churn.append((None, now))
+            else:
+                churn.append((decoupler.create_publisher(Float64MultiArray, 'churn', 10), now))
+    rc, out, err = run(verb, '--timeout', '5', during=change_the_graph)
+    assert rc == 1
+    assert 'the list may be incomplete' in err
+    assert ('/vsa_arm/decoupler' if verb == 'nodes' else '/vsa_arm/joint_setpoint') in out
 
 
 def test_nodes_without_any_node_exits_1(run):

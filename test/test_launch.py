@@ -71,7 +71,7 @@ def launched():
         domain_id = stack.enter_context(reserved_domain())
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='')
         log = stack.enter_context(tempfile.TemporaryFile('w+'))
-        proc = launcher(env, stderr=log)
+        proc = launcher(env, '--discovery-wait', '0', stderr=log)   # the domain is fresh
         try:
             arm = stack.enter_context(ArmClient(domain_id=domain_id, timeout=WAIT))
             assert arm.spin_until(lambda: set(SUITE_NODES) <= set(arm.node_names())), \
@@ -136,10 +136,10 @@ def test_a_second_launcher_on_the_same_domain_and_namespace_refuses(launched):
 def test_a_launcher_in_another_namespace_starts(launched):
     _proc, env, _arm, _log = launched
     other = subprocess.run([sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet',
-                            '--namespace', '/other_arm', '--duration', '1'],
+                            '--namespace', '/other_arm', '--single-process', '--duration', '1'],
                            env=env, capture_output=True, text=True, timeout=WAIT)
     assert other.returncode == 0, other.stderr[-2000:]
-    assert '6 nodes in /other_arm' in other.stderr
+    assert '6 nodes in /other_arm (one process)' in other.stderr
 
 
 def test_a_launcher_next_to_nodes_of_a_suite_names_them(ros):
