@@ -2,7 +2,8 @@
 
 Pins: a reserved ROS domain holds domain_coordinator's local port for that id
 until released (another process cannot take the id meanwhile, and gets a
-different one); nested reservations differ; this run's exported ROS_DOMAIN_ID
+different one); an error in the body propagates as itself and releases the
+id; nested reservations differ; this run's exported ROS_DOMAIN_ID
 and a harness' domain are reserved and differ; importing the bringup modules
 changes no environment variable; an unset or empty
 ROS_AUTOMATIC_DISCOVERY_RANGE becomes LOCALHOST, a chosen range or the legacy
@@ -86,3 +87,10 @@ def test_discovery_range_default(environ, expected):
     environ = dict(environ)
     default_discovery_range(environ)
     assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
+
+
+def test_an_os_error_in_the_body_propagates_and_releases_the_domain():
+    with pytest.raises(FileNotFoundError):
+        with reserved_domain() as domain_id:
+            open('/no/such/file')
+    assert port_free(PORT_BASE + domain_id)

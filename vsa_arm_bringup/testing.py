@@ -52,13 +52,21 @@ def _round_robin():
     return 1 + next(_next_domain) % DOMAIN_IDS
 
 
+@contextlib.contextmanager
 def reserved_domain():
     """Context manager: a ROS_DOMAIN_ID no other process on this machine holds.
 
     ament's domain_coordinator: holding the id is holding a bound local TCP
-    port derived from it; the next free id is taken. Released on exit.
+    port derived from it; the next free id is taken. Released on exit. (An
+    exception of the body is not passed into domain_coordinator's generator,
+    which would take an OSError for a busy port and try the next id.)
     """
-    return coordinated_domain_id(_round_robin)
+    reservation = coordinated_domain_id(_round_robin)
+    domain_id = reservation.__enter__()
+    try:
+        yield domain_id
+    finally:
+        reservation.__exit__(None, None, None)
 
 
 def isolate_environment(domain_id=None) -> int:
