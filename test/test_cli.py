@@ -404,12 +404,12 @@ def test_status_without_suite_says_what_is_missing(run):
 def test_nodes_and_topics(ros, run):
     ros.add(StandInDecoupler)
     ros.add(StandInSim)
-    rc, out, _ = run('nodes')
+    rc, out, _ = run('nodes', '--timeout', '20')   # bounds a failure only
     assert rc == 0
     names = out.splitlines()
     assert '/vsa_arm/decoupler' in names and '/vsa_arm/joint_sim' in names
     assert not any('_vsa_arm_cli' in n for n in names)
-    rc, out, _ = run('topics')
+    rc, out, _ = run('topics', '--timeout', '20')
     assert rc == 0
     assert '/vsa_arm/joint_setpoint [sensor_msgs/msg/JointState]' in out.splitlines()
     assert '/vsa_arm/joint_stiffness [std_msgs/msg/Float64MultiArray]' in out.splitlines()

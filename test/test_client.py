@@ -45,7 +45,8 @@ def test_ready_once_decoupler_and_plant_are_up_then_state_by_joint(ros):
     assert arm.missing() == []
     assert set(arm.positions()) == {'shoulder', 'elbow'}
     assert set(arm.velocities()) == {'shoulder', 'elbow'}
-    assert arm.spin_until(arm.stiffness, WAIT)
+    assert arm.spin_until(arm.stiffness, WAIT)      # subscribed by wait_until_ready
+    assert arm.spin_until(arm.decoupler_status, WAIT)['shoulder']['stiffness_requested'] == 5.0
     k = arm.stiffness()
     assert list(k) == ['shoulder', 'elbow'] and all(0.5 < v < 10.1 for v in k.values())
 

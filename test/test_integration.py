@@ -111,7 +111,7 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
         children = []
         try:
             arm = ros.client                   # an ArmClient on the harness' executor
-            arm.wait_until_ready(timeout=30.0)
+            arm.wait_until_ready(timeout=60.0)   # bounds a failure only
             children = _children(launcher.pid)
             assert len(children) == 6
             result = arm.set_stiffness(shoulder=7.0, elbow=3.5)

@@ -30,6 +30,8 @@ from vsa_arm_control.ros_common import joint_state
 from .ros_client import ArmError, RosClient  # noqa: F401 - ArmError is part of this API
 
 STALE_AFTER = 1.0         # s, joint_states older than this are not "flowing"
+STATE_STREAMS = (('joint_states', JointState), ('joint_stiffness', Float64MultiArray),
+                 ('decoupler/status', Float64MultiArray))
 
 
 class ArmClient(RosClient):
@@ -88,8 +90,14 @@ class ArmClient(RosClient):
         return not self.missing()
 
     def wait_until_ready(self, timeout=None):
-        """Spin until ``missing()`` is empty; ArmError naming what is missing otherwise."""
+        """Spin until ``missing()`` is empty; ArmError naming what is missing otherwise.
+
+        Also subscribes the state streams, so that positions(), stiffness() and
+        decoupler_status() have data when it returns.
+        """
         timeout = self._t(timeout)
+        for topic, msg_type in STATE_STREAMS:
+            self.stream(topic, msg_type)
         if not self.spin_until(self.is_ready, timeout):
             raise ArmError(f'suite not ready within {timeout} s, missing: '
                            f'{"; ".join(self.missing())}; {self.hint()}')
