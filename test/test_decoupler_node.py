@@ -25,7 +25,7 @@ from vsa_arm_control.decoupler_node import DecouplerNode
 from vsa_arm_control.equilibrium import decouple, stiffness_of_motors
 from vsa_arm_control.model import ArmParams, MOTORS
 from vsa_arm_control.ros_common import joint_state
-from vsa_arm_control.testing import RosHarness
+from vsa_arm_bringup.testing import RosHarness
 
 P = ArmParams()
 NODE = '/vsa_arm/decoupler'
