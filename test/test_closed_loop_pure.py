@@ -7,7 +7,7 @@ Default config, both joints controlled, gravity on (vsa_arm_sim.experiments):
   decoupler to keep the tendons taut with margin at 0.6 rad: the targets apply
   to the K it uses, which the test reads back);
 * a 1 rad, 4 s sine at K >= 4: RMS error <= 0.03 rad after the first period;
-* 0.5 kg appearing at the upper-arm tip at 80 deg: back within 0.01 rad in
+* 0.5 kg released onto the upper-arm tip at 80 deg: back within 0.01 rad in
   <= 2 s at K = 4 and 8;
 * an 8 N m, 50 ms shoulder pulse anywhere in the feasible stiffness range:
   the arm comes back to rest at its setpoint (no limit cycle) and both tendons

@@ -171,3 +171,12 @@ def test_gravity_compensation_off_holds_no_gravity_load():
     core.set_joint_setpoint(0.0, (0.5, 0.0))
     (targets, _, _), _ = settle(core)
     assert _equilibrium_of(targets, 0) == pytest.approx(0.5, abs=1e-6)
+
+
+def test_stiffness_the_path_needed_is_given_back_at_the_target():
+    core = started(q=(1.2, 0.0), theta=(1.0, 1.0, 1.0, 1.0))
+    core.set_stiffness(0.0, (2.0, 5.0))
+    core.set_joint_setpoint(0.0, (0.0, 0.0))
+    assert core.reference.target[2] > 4.0                 # raised for the start of the path
+    (_, status, _), _ = settle(core, seconds=8.0)
+    assert status[0].stiffness_effective == pytest.approx(2.0, abs=1e-3)

@@ -47,6 +47,7 @@ from .trajectory import Limits, Reference
 POLICIES = ('nearest', 'reject')
 RATE_DT_MIN = 1e-3   # s, shortest interval theta_dot_d is differenced over
 INTEGRAL_MARGIN = 4.0      # T_I >= INTEGRAL_MARGIN M / D (Routh bound: T_I > M / D)
+INTEGRAL_ERROR_BAND = 0.5  # rad, |q - q_r| beyond which the load integral waits
 INTEGRAL_RATE_BAND = 0.5   # rad/s, |q_dot - q_r'| at which the load integral stops
 INTEGRAL_SHIFT_RATE = 0.5  # rad/s, fastest equilibrium shift the load integral makes
 
@@ -272,13 +273,24 @@ class Decoupler:
                      for j, k, m in zip(lim.jerk, stiffness, m_max))
         return replace(lim, acceleration=acc, jerk=jerk)
 
+    def _give_back_path_stiffness(self, t):
+        """Once at the target, lower a K the path needed above K_d to what the target needs."""
+        if not self.reference.done(t):
+            return
+        n = len(self.stiffness_requested)
+        target = self.reference.target
+        need = self.path_stiffness(target[:n], target[:n], samples=1)
+        if any(k > max(kd, kn) + 1e-6 for k, kd, kn in
+               zip(target[n:], self.stiffness_requested, need)):
+            self._replan(t, list(target[:n]), None)
+
     def path_stiffness(self, q_from, q_to, samples=9):
         """Least K [N m/rad] per joint feasible under gravity (and the load estimate) all
         along the straight joint-space path: the reference raises K before it moves."""
         p, cfg = self.params, self.config
         need = [p.stiffness_min, p.stiffness_min]
         for i in range(samples):
-            a = i / (samples - 1)
+            a = i / max(samples - 1, 1)
             q = [f + a * (t - f) for f, t in zip(q_from, q_to)]
             g = gravity_torques(p, *q) if cfg.gravity_compensation else (0.0, 0.0)
             for j in range(2):
@@ -348,6 +360,7 @@ class Decoupler:
         dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
         self._last_t = t
         timed_out = self._check_timeout(t)
+        self._give_back_path_stiffness(t)
         (q_r, dq_r, ddq_r), (k_r, _) = self.reference.sample(t)
         _, _, acc_axes = self.reference.sample_axes(t)
         tau_ff = self.load_torque(t, q_r, dq_r, dt)
@@ -410,7 +423,11 @@ class Decoupler:
             # link follows the reference, fades out as |q_dot - q_r'| reaches
             # INTEGRAL_RATE_BAND, and never moves the equilibrium faster than
             # INTEGRAL_SHIFT_RATE (the motors follow it without saturating).
-            weight = max(0.0, 1.0 - abs(de) / INTEGRAL_RATE_BAND)
+            # Nor does it learn a push: beyond INTEGRAL_ERROR_BAND from the reference, or
+            # outside the joint limits (held by an end stop or an obstacle), it waits.
+            lim = p.limits
+            inside = lim.lower[j] <= q[j] <= lim.upper[j] and abs(e) <= INTEGRAL_ERROR_BAND
+            weight = max(0.0, 1.0 - abs(de) / INTEGRAL_RATE_BAND) if inside else 0.0
             if cfg.load_integral_time > 0.0 and weight > 0.0:
                 # T_I >= 4 M / D_total keeps the integral well inside the Routh bound
                 # M / D of the loop M s^3 + D s^2 + K s + K / T_I.

@@ -5,7 +5,7 @@ stiffness, then applies one input and records the response:
 
 * ``step``:   a position step of one joint;
 * ``sine``:   a streamed sine setpoint (position and velocity at the update rate);
-* ``load``:   a constant torque appearing at the tip (an unknown payload's gravity);
+* ``load``:   a mass released onto the upper-arm tip (an unknown payload);
 * ``pulse``:  a torque pulse on one joint (a push or a blow).
 
 The metrics are plain functions of the recorded arrays, in SI units, so the
@@ -17,7 +17,6 @@ import math
 
 import numpy as np
 
-from vsa_arm_control.model import GRAVITY
 from .headless import HeadlessArm
 
 
@@ -81,14 +80,11 @@ def sine(joint, amplitude, period, stiffness, cycles=2.0, centre=(0.0, 0.0), **a
 
 
 def load(mass, q, stiffness, seconds=4.0, **arm_options):
-    """A point mass [kg] appearing at the upper-arm tip at t = 0: its gravity as an
-    external shoulder torque (the controller does not know it)."""
+    """A point mass [kg] released onto the upper-arm tip at t = 0 (gravity and inertia;
+    the controller does not know it)."""
     arm = prepared(q, stiffness, settle=4.0, **arm_options)
-    arm_length = arm.params.upper_arm.length
-
-    def weigh(a, _k):
-        a.external = (-mass * GRAVITY * arm_length * math.sin(a.q[0]), 0.0)
-    return _record(arm, seconds, weigh)
+    arm.set_payload((mass, 0.0))
+    return _record(arm, seconds)
 
 
 def pulse(joint, torque, duration, q, stiffness, seconds=6.0, **arm_options):

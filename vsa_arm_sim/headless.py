@@ -64,6 +64,12 @@ class HeadlessArm:
     def dq(self):
         return self.sim.x[2:4]
 
+    def set_payload(self, masses):
+        """Point masses [kg] at the upper-arm tip and the forearm tip, from the next step
+        (the plant's inertia and gravity change; the controllers are not told)."""
+        self.sim.set_payload(masses)
+        self.plant = self.sim.plant
+
     @property
     def outputs(self):
         """The plant's outputs now (joint_torque, tension, stiffness, contact, tip)."""
