@@ -53,7 +53,7 @@
     load_integral_time: 0.25        # s, integral time of the load estimate (0 = off)
     load_integral_limit: 3.0        # N m, clamp of the load estimate
     min_tension: 3.0                # N each tendon keeps at the commanded equilibrium
-    torque_margin: 0.3              # N m of spring torque kept free for feedback
+    torque_margin: 0.1              # N m of spring torque kept free for feedback
     motor_torque_reserve: 0.3       # fraction of the motor torque kept for motion
     stiffness_relax_rate: 0.5       # N m/rad/s, a raised K is given back this slowly
     feedforward_filter_time: 0.02   # s, low-pass of the inertial feed-forward

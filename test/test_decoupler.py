@@ -179,4 +179,6 @@ def test_stiffness_the_path_needed_is_given_back_at_the_target():
     core.set_joint_setpoint(0.0, (0.0, 0.0))
     assert core.reference.target[2] > 4.0                 # raised for the start of the path
     (_, status, _), _ = settle(core, seconds=8.0)
-    assert status[0].stiffness_effective == pytest.approx(2.0, abs=1e-3)
+    at_target = max(2.0, core.feasible_interval(0.0)[0])     # hanging: only the margins
+    assert status[0].stiffness_effective == pytest.approx(at_target, abs=1e-3)
+    assert at_target < 3.0

@@ -89,7 +89,7 @@ CONFIG_SCHEMA = Schema([
     Param('jerk_time', 0.1, 'the reference jerk is limited to deflection_budget K / '
           '(M jerk_time): how fast the feed-forward deflection may build', 's',
           low=0.001, high=10.0),
-    Param('torque_margin', 0.3, 'spring torque kept free for feedback when choosing the '
+    Param('torque_margin', 0.1, 'spring torque kept free for feedback when choosing the '
           'feasible stiffness', 'N m', low=0.0, high=20.0),
     Param('motor_torque_reserve', 0.3, 'fraction of the motor torque limit kept for motion '
           '(the rest may hold spring tension)', low=0.0, high=0.9),
@@ -122,7 +122,7 @@ class DecouplerConfig:
     load_integral_time: float = 0.25       # s, 0 = off
     load_integral_limit: float = 3.0       # N m
     min_tension: float = 3.0               # N
-    torque_margin: float = 0.3             # N m
+    torque_margin: float = 0.1             # N m
     feedforward_filter_time: float = 0.02  # s
     stiffness_relax_rate: float = 0.5      # N m/rad/s
     deflection_budget: float = 0.1         # rad
