@@ -81,3 +81,26 @@ def test_velocity_beyond_the_limit_is_clipped():
     ref.set_target(0.0, (0.1, 0.0), (5.0, 5.0), (50.0, 0.0))
     _, vel, _ = trace(ref, 0.0, 0.5)
     assert np.max(np.abs(vel[:, 0])) <= 2.0 + 1e-9
+
+
+def test_a_replan_to_where_the_reference_already_rests_succeeds():
+    """ruckig fails on a zero-length move with 1e-16 residues; such an axis is snapped."""
+    ref = Reference(LIMITS, 0.0, (-0.03133833160102066, 1.767645189111237),
+                    (6.771324979747642, 6.667332795261049))
+    assert ref.set_target(0.0, (-0.03133833160102073, 1.767645189111238),
+                          (6.771324979747642, 6.667332795261048))
+    assert ref.sample_axes(1.0)[0] == pytest.approx(
+        [-0.03133833160102073, 1.767645189111238, 6.771324979747642, 6.667332795261048])
+
+
+def test_a_failed_plan_leaves_the_previous_one_usable():
+    ref = Reference(LIMITS, 0.0, (0.0, 0.0), (5.0, 5.0))
+    ref.set_target(0.0, (1.0, 0.0), (5.0, 5.0))
+    before = ref.sample_axes(0.3)
+    from ruckig import Result
+    ref._otg = type('Failing', (), {'calculate': lambda self, inp, out: Result.Error})()
+    assert not ref.set_target(0.1, (-1.0, 0.0), (5.0, 5.0))
+    after = ref.sample_axes(0.3)
+    for a, b in zip(before, after):
+        np.testing.assert_allclose(a, b)
+    assert all(math.isfinite(v) for v in after[0])

@@ -192,6 +192,7 @@ class Decoupler:
         self._stiffness_raise = [0.0, 0.0]   # N m/rad, K used above the reference's
         self._inertial = None                # N m, low-passed inertial feed-forward
         self._intervals = [None, None]       # feasible K interval per joint, last update
+        self.problems = []                   # (key, text) for the node to log
         self._last_setpoint_t = None
         self._last_t = None
         self._theta_prev = None
@@ -258,7 +259,10 @@ class Decoupler:
         k_path = self.stiffness_requested if streaming else self.path_stiffness(q_now, q_target)
         k_target = [max(k, k_min) for k, k_min in zip(self.stiffness_requested, k_path)]
         limits = self.motion_limits([min(a, b) for a, b in zip(k_now, k_target)])
-        self.reference.set_target(t, q_target, k_target, velocity, limits)
+        if not self.reference.set_target(t, q_target, k_target, velocity, limits):
+            self.problems.append(('plan', f'no trajectory to q = {list(q_target)} rad, K = '
+                                  f'{[round(k, 3) for k in k_target]} N m/rad within the '
+                                  'limits; the previous plan goes on'))
 
     def motion_limits(self, stiffness):
         """The configured limits, with each joint's acceleration and jerk lowered to what

@@ -193,6 +193,8 @@ class DecouplerNode(PolledInputs, Node):
         targets, status, timed_out = self.core.update(t, self.q, self.dq)
         if timed_out:
             self._warn('no joint_setpoint within setpoint_timeout: holding position')
+        while self.core.problems:
+            self._warn(self.core.problems.pop(0)[1])
         for joint, st in zip(self.joints, status):
             if st.flags & 1:
                 self._warn(f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not '

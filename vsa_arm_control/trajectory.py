@@ -23,6 +23,7 @@ from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError
     Synchronization, Trajectory
 
 STREAM_GAP_S = 0.1           # s, longest gap between two samples of one stream
+SNAP = 1e-9                  # below this an axis counts as at rest at its goal
 PREDICTION_HORIZON_S = 0.05  # s, furthest a stream is extrapolated
 
 
@@ -56,6 +57,7 @@ class Reference:
         self.limits = limits
         self._otg = Ruckig(2 * self.n)
         self._trajectory = Trajectory(2 * self.n)
+        self._spare = Trajectory(2 * self.n)
         self._hold = [*map(float, q), *map(float, stiffness)]
         self._t0 = t
         self._active = False            # a trajectory exists (else: hold _hold)
@@ -73,12 +75,17 @@ class Reference:
         n, n2 = self.n, 2 * self.n
         vmax, amax, jmax = (limits or self.limits).axes()
         pos, vel, acc = self.sample_axes(t)
+        goal = [*map(float, q), *map(float, stiffness)]
+        # An axis already at rest at its goal (to rounding) is put exactly there:
+        # ruckig fails on a zero-length move with 1e-16 residues.
+        for i, g in enumerate(goal):
+            if abs(pos[i] - g) < SNAP and abs(vel[i]) < SNAP and abs(acc[i]) < SNAP:
+                pos[i], vel[i], acc[i] = g, 0.0, 0.0
         inp = InputParameter(n2)
         inp.current_position, inp.current_velocity = pos, vel
         # Limits may have been lowered below the present motion: clip what ruckig checks.
         inp.current_acceleration = _clip(acc, amax)
         inp.max_velocity, inp.max_acceleration, inp.max_jerk = vmax, amax, jmax
-        goal = [*map(float, q), *map(float, stiffness)]
         v_goal, a_goal = [0.0] * n2, [0.0] * n2
         stream = velocity is not None and any(velocity)
         if stream:
@@ -117,11 +124,16 @@ class Reference:
         return True
 
     def _calculate(self, inp) -> bool:
+        """Plan into a spare trajectory and swap it in only if ruckig succeeded (a
+        failed calculation leaves its output unusable)."""
         try:
-            result = self._otg.calculate(inp, self._trajectory)
+            result = self._otg.calculate(inp, self._spare)
         except RuckigError:
             return False
-        return result in (Result.Working, Result.Finished)
+        if result not in (Result.Working, Result.Finished):
+            return False
+        self._trajectory, self._spare = self._spare, self._trajectory
+        return True
 
     def _brake(self):
         """At the end of a trajectory that arrived moving: come to rest at once."""
