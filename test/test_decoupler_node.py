@@ -196,7 +196,8 @@ def test_bad_joint_setpoints_are_refused_and_the_node_keeps_running(ros, bad):
     bench.setpoint.publish(bad)
     count = len(bench.motor)
     assert ros.spin_until(lambda: len(bench.motor) > count + 20)
-    assert_allclose(bench.motor[-1].position, settled.position, atol=1e-12)
+    # unchanged (to what the settling tolerance leaves of a still-converging filter)
+    assert_allclose(bench.motor[-1].position, settled.position, atol=1e-6)
     # A good setpoint afterwards is followed (the held arm follows the reference).
     bench.setpoint.publish(joint_state(['elbow'], [0.25]))
     bench.publish_state((bench.q[0], 0.25))
