@@ -19,7 +19,6 @@ import functools
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .parameters import Param, Schema, strip_prefix
 
@@ -371,6 +370,8 @@ def equilibrium(params: ArmParams, theta1: float, theta2: float, load_torque: fl
 
     def residual(qq):
         return joint_torque(params, qq, theta1, theta2) - load_torque
+
+    from scipy.optimize import brentq   # here, not at import: no node calls this (0.3 s)
 
     # tau_E is non-increasing in q and saturates once a tendon is fully slack;
     # bracket the root by widening around q0.
