@@ -14,7 +14,8 @@ log, and the load average.
 
 Variants: default | suite_nice (suite at nice -10) | suite_fifo (suite
 SCHED_FIFO 10, chrt) | cli_nice (CLI at nice 19) | single | single_fifo |
-idle (no CLI: the reference).
+idle (no CLI: the reference) | fifo_status_only / fifo_import_only (suite
+SCHED_FIFO, only one kind of CLI).
 """
 
 import argparse
@@ -39,6 +40,8 @@ VARIANTS = {
     'cli_nice': ([], ['nice', '-n', '19'], False, True),
     'single': ([], [], True, True),
     'single_fifo': (['chrt', '-f', '10'], [], True, True),
+    'fifo_status_only': (['chrt', '-f', '10'], [], False, 'status'),
+    'fifo_import_only': (['chrt', '-f', '10'], [], False, 'import'),
 }
 
 
@@ -88,10 +91,12 @@ def main(argv=None):
             now = time.monotonic()
             if with_cli and now >= next_cli:
                 next_cli += a.every
-                cmd = [sys.executable, '-c', 'import rclpy, scipy.optimize'] if k % 2 == 0 \
-                    else [os.path.join(BIN, 'vsa_arm'), 'status']
+                which = with_cli if isinstance(with_cli, str) else \
+                    ('import' if k % 2 == 0 else 'status')
+                cmd = [sys.executable, '-c', 'import rclpy, scipy.optimize'] \
+                    if which == 'import' else [os.path.join(BIN, 'vsa_arm'), 'status']
                 k += 1
-                starts.append((now, 'import' if k % 2 == 1 else 'status'))
+                starts.append((now, which))
                 running.append((now, subprocess.Popen(cli_prefix + cmd,
                                                       stdout=subprocess.DEVNULL,
                                                       stderr=subprocess.DEVNULL)))

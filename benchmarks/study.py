@@ -188,6 +188,15 @@ SETS = {
                                               xml('data_sharing.xml'),
                                               'RMW_FASTRTPS_USE_QOS_FROM_XML': '1'}),
                          ('async', {'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}))],
+    'xml2': [dict(graph='chain', layout='single', rate=1000)] + [
+        dict(graph='suite', layout=lay, rate=1000, env=env, tag=tag)
+        for lay, tag, env in (
+            ('single', 'default', {}),
+            ('single', 'xml_no_intraprocess',
+             {'FASTRTPS_DEFAULT_PROFILES_FILE': xml('no_intraprocess.xml')}),
+            ('multi', 'default', {}),
+            ('multi', 'xml_udp_only', {'FASTRTPS_DEFAULT_PROFILES_FILE': xml('udp_only.xml')}),
+            ('multi', 'xml_shm', {'FASTRTPS_DEFAULT_PROFILES_FILE': xml('shm_only.xml')}))],
     'compact': [dict(graph='chain', layout='single', rate=1000)] + [
         dict(graph=g, layout=lay, rate=r) for g, r in (('suite', 1000), ('mirror', 1000),
                                                       ('pid4', 1000), ('suite', 500),
