@@ -116,3 +116,14 @@ def test_read_only_parameter_cannot_be_set(ros):
 def test_a_bad_start_value_stops_the_node(ros):
     with pytest.raises(ValueError, match='invalid parameter gain.*range'):
         ros.add(Configured, parameter_overrides=[Parameter('gain', value=50.0)])
+
+
+def test_the_parameter_docs_are_generated_from_the_schemas():
+    """docs/parameters.md is what tools/param_docs.py writes from the node schemas."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    tool = Path(__file__).resolve().parents[1] / 'tools' / 'param_docs.py'
+    result = subprocess.run([sys.executable, str(tool), '--check'], capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr

@@ -173,8 +173,9 @@ class Schema:
         for p in self:
             default = _text(p.default)
             flags = ' (read-only)' if p.read_only else ''
-            rows.append(f'| `{p.name}` | {p.type} | `{default}` | {p.range_text()} | '
-                        f'{p.unit} | {p.description}{flags} |')
+            cells = (p.range_text(), p.unit, p.description + flags)
+            rng, unit, text = (c.replace('|', '\\|') for c in cells)
+            rows.append(f'| `{p.name}` | {p.type} | `{default}` | {rng} | {unit} | {text} |')
         return '\n'.join(rows)
 
 
