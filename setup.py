@@ -25,6 +25,8 @@ setup(
             'decoupler = vsa_arm_control.decoupler_node:main',
             'motor_pid = vsa_arm_control.motor_pid_node:main',
             'joint_sim = vsa_arm_sim.joint_sim_node:main',
+            'hardware_bridge = vsa_arm_hw.hardware_bridge_node:main',
+            'drive_sim = vsa_arm_sim.drive_sim_node:main',
             'vsa_arm_launch = vsa_arm_control.launch:main',
             'vsa_arm = vsa_arm_control.cli:main',
         ],
