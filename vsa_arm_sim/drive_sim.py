@@ -1,0 +1,240 @@
+"""Four simulated CiA 402 drives on a CAN bus, their motors moved by the arm plant (no rclpy).
+
+The physics is the one joint_sim runs (vsa_arm_sim.plant.ArmPlant stepped by
+vsa_arm_sim.integrator.Simulation): each control period (``control_period``,
+1 ms) every drive's DriveModel turns the measured motor state into a torque
+and the plant advances with those torques held. The plant runs on a grid
+aligned with wall time: a SYNC advances it up to the SYNC's arrival, then
+each drive sends its TPDOs sampled there and applies the RPDO data it latched
+(so a reply leaves within the time of one plant update after the SYNC). Without
+SYNCs (bus silence, a dead master) a housekeeping thread keeps the physics
+running, 5 ms behind wall time, and checks the heartbeat consumers; it also
+produces each drive's heartbeat.
+
+What each drive reads from the rig (its ``DriveWiring``): its motor encoder
+(counts from the power-on count, so the bridge must zero it), the tension
+sensor of its tendon on an analog input, and on the m1 drive of each joint
+optionally the joint encoder (0x60E4:01).
+
+Faults to inject: ``set_bus_silence`` (nothing in or out, like a cut cable),
+``inject_fault`` (a drive fault with an error code), ``set_open_winding`` (the
+motor gives no torque: with a loaded tendon the drive's following error
+trips in CSP).
+"""
+
+from dataclasses import dataclass, field
+import threading
+import time
+from typing import Optional, Tuple
+
+from vsa_arm_control.model import ArmParams
+from vsa_arm_hw import cia402 as ds
+from vsa_arm_hw.bus import GatedNetwork
+from vsa_arm_hw.scaling import AxisScaling, TensionScaling, counts_per_rad
+from .cia402_drive import DriveModel, PositionLoopGains
+from .drive_sim_bus import SimulatedDrive
+from .integrator import Simulation
+from .plant import ArmPlant, JOINT_OF_MOTOR, initial_state
+
+FREE_RUN_LAG_S = 0.005        # physics kept at most this far behind wall time without SYNC
+HOUSEKEEPING_PERIOD_S = 0.001
+
+
+@dataclass(frozen=True)
+class DriveWiring:
+    """What is connected to one simulated drive (the rig's facts, not the bridge's config)."""
+
+    node_id: int
+    encoder_lines: int = 1000                  # lines per revolution, read x4
+    encoder_mount: str = 'motor'               # motor | output
+    direction: int = 1                         # +1: a positive count is a positive theta
+    power_on_counts: int = 0                   # the count at start (an incremental encoder)
+    rated_torque: float = 0.09                 # N m at the motor (0x6076)
+    gear_efficiency: float = 0.7
+    tension_object: Optional[Tuple[int, int]] = (0x2200, 0)
+    tension: TensionScaling = TensionScaling()
+    joint_encoder_lines: int = 0               # > 0: this drive reads its joint's encoder
+    joint_encoder_direction: int = 1
+    joint_power_on_counts: int = 0
+
+
+def default_wiring(node_ids=(1, 2, 3, 4), **overrides):
+    return tuple(DriveWiring(node_id=n, **overrides) for n in node_ids)
+
+
+@dataclass(frozen=True)
+class DriveSimConfig:
+    wiring: tuple = field(default_factory=default_wiring)      # motors order
+    model: ArmParams = field(default_factory=ArmParams)
+    initial_joint_positions: tuple = (0.0, 0.0)                # rad
+    initial_motor_positions: tuple = (0.0, 0.0, 0.0, 0.0)      # rad
+    control_period: float = 0.001                              # s, drive loops and plant
+    gains: PositionLoopGains = PositionLoopGains()
+    jit: Optional[bool] = None
+
+
+class DriveSimulator:
+    """Four drives + the plant on one bus; ``start()``, ``stop()``, faults, ``snapshot()``."""
+
+    def __init__(self, config: DriveSimConfig, bus):
+        if len(config.wiring) != 4:
+            raise ValueError('drive_sim needs the wiring of 4 drives (motors order)')
+        self.config = config
+        self.lock = threading.RLock()
+        self.network = GatedNetwork(bus)
+        self.network.notify = self._locked(self.network.notify)
+        self.plant = ArmPlant(config.model)
+        x0 = initial_state(config.initial_joint_positions, config.initial_motor_positions)
+        self.sim = Simulation(self.plant, dt=config.control_period, x0=x0, jit=config.jit)
+        gear = config.model.actuator.gear_ratio
+        self.drives, self.joint_axes = [], []
+        for i, w in enumerate(config.wiring):
+            axis = AxisScaling.from_rig(w.encoder_lines, w.encoder_mount, gear, w.direction, 0,
+                                        w.rated_torque, w.gear_efficiency)
+            axis = axis.zeroed(w.power_on_counts, config.initial_motor_positions[i])
+            peak = min(config.gains.peak_torque, config.model.actuator.motor_torque_limit)
+            model = DriveModel(w.node_id, axis, PositionLoopGains(**{
+                **config.gains.__dict__, 'peak_torque': peak}))
+            self.drives.append(SimulatedDrive(model, self.network, w.tension_object,
+                                              round(w.rated_torque * 1000), time.monotonic))
+            joint = None
+            if w.joint_encoder_lines:
+                joint = AxisScaling(counts_per_rad(w.joint_encoder_lines, 'output', 1.0),
+                                    w.joint_encoder_direction).zeroed(
+                    w.joint_power_on_counts,
+                    config.initial_joint_positions[JOINT_OF_MOTOR[i]])
+            self.joint_axes.append(joint)
+        self.network.subscribe(0x80, self._on_sync)
+        self.network.subscribe(0, self._on_nmt)
+        self.open_winding = [False] * 4
+        self.syncs = 0
+        self._t0 = None
+        self._stop = threading.Event()
+        self._thread = None
+        self._update_inputs()
+
+    def _locked(self, fn):
+        def call(*args):
+            with self.lock:
+                return fn(*args)
+        return call
+
+    # --- life cycle --------------------------------------------------------------
+
+    def start(self):
+        self._t0 = time.monotonic()
+        self.network.connect()
+        with self.lock:
+            for drive in self.drives:
+                drive.boot()
+        self._thread = threading.Thread(target=self._housekeeping, name='drive_sim', daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        self.network.disconnect()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    # --- faults ------------------------------------------------------------------
+
+    def set_bus_silence(self, silent: bool):
+        """Nothing in, nothing out (the drives keep running on their own)."""
+        self.network.silent = bool(silent)
+
+    def inject_fault(self, motor: int, code: int = ds.EMCY_CURRENT):
+        with self.lock:
+            self.drives[motor].model.fault(code, time.monotonic())
+            self.drives[motor].drain_emcy()
+
+    def set_open_winding(self, motor: int, open_: bool):
+        with self.lock:
+            self.open_winding[motor] = bool(open_)
+
+    # --- observation ---------------------------------------------------------------
+
+    def snapshot(self):
+        """(simulated time [s], plant state 12-tuple, plant outputs, drive states)."""
+        with self.lock:
+            x = self.sim.x
+            return self.sim.time, x, self.plant.outputs(x), [d.model.state for d in self.drives]
+
+    @property
+    def rejected(self):
+        """Every input a drive refused: (node id, kind, detail)."""
+        with self.lock:
+            return [(d.node_id, *r) for d in self.drives
+                    for r in (d.rejected + d.model.rejected)]
+
+    # --- the physics ----------------------------------------------------------------
+
+    def _advance(self, t):
+        """Step the plant on its grid up to wall time t [s] (at most 1 s at once)."""
+        dt = self.sim.dt
+        due = min(int((t - self._t0) / dt) - self.sim.steps, int(1.0 / dt))
+        for _ in range(max(due, 0)):
+            x = self.sim.x
+            t_step = self._t0 + self.sim.steps * dt
+            torques = []
+            for i, drive in enumerate(self.drives):
+                tau = drive.model.control(t_step, dt, x[4 + i], x[8 + i])
+                torques.append(0.0 if self.open_winding[i] else tau)
+            self.sim.step((*torques, 0.0, 0.0))
+        if due > 0:
+            self._update_inputs()
+
+    def _update_inputs(self):
+        x = self.sim.x
+        out = self.plant.outputs(x)
+        for i, drive in enumerate(self.drives):
+            w = self.config.wiring[i]
+            drive.inputs[(ds.POSITION_ACTUAL, 0)] = drive.model.position_counts(x[4 + i])
+            if w.tension_object is not None:
+                drive.inputs[tuple(w.tension_object)] = w.tension.raw(out.tension[i])
+            if self.joint_axes[i] is not None:
+                drive.inputs[(ds.ADDITIONAL_POSITION_ACTUAL, 1)] = \
+                    self.joint_axes[i].counts(x[JOINT_OF_MOTOR[i]])
+
+    # --- bus callbacks (notifier thread, under the lock) ---------------------------------
+
+    def _on_sync(self, cob_id, data, timestamp):
+        now = time.monotonic()
+        self._advance(now)
+        self.syncs += 1
+        frames = []
+        for drive in self.drives:
+            if drive.check_sync(data):
+                frames += drive.tpdo_frames(drive.inputs[(ds.POSITION_ACTUAL, 0)])
+                drive.model.sync(now)
+        for cob, payload in frames:
+            self.network.send_message(cob, payload)
+        for drive in self.drives:
+            drive.drain_emcy()
+
+    def _on_nmt(self, cob_id, data, timestamp):
+        if len(data) == 2:
+            for drive in self.drives:
+                drive.on_nmt(data[0], data[1])
+
+    def _housekeeping(self):
+        next_beat = [0.0] * 4
+        while not self._stop.wait(HOUSEKEEPING_PERIOD_S):
+            now = time.monotonic()
+            frames = []
+            with self.lock:
+                self._advance(now - FREE_RUN_LAG_S)
+                for i, drive in enumerate(self.drives):
+                    drive.model.check(now)
+                    drive.drain_emcy()
+                    if drive.heartbeat_ms and now >= next_beat[i]:
+                        next_beat[i] = now + drive.heartbeat_ms * 1e-3
+                        frames.append(drive.heartbeat_frame())
+            for cob, payload in frames:
+                self.network.send_message(cob, payload)
