@@ -43,6 +43,7 @@ class Rig:
             self.d.latch(name, value)
         self.d.sync(self.t)
         for _ in range(round(self.period / DT)):
+            self.d.check(self.t)                 # the runtime's supervision, every step here
             tau = self.d.control(self.t, DT, self.theta, self.omega)
             self.omega += tau / J * DT
             self.theta += self.omega * DT

@@ -76,16 +76,20 @@ LAYOUT = pdo.drive_layout(pdo.tension_entry(0x2200), joint_encoder=True)
 
 
 def test_layout_sizes_cob_ids_and_mapping_words():
-    assert [p.size for p in LAYOUT.all] == [8, 1, 8, 7]
-    assert [p.cob_id(5) for p in LAYOUT.all] == [0x205, 0x305, 0x185, 0x285]
+    assert [p.size for p in LAYOUT.all] == [8, 1, 8, 3, 4]
+    assert [p.cob_id(5) for p in LAYOUT.all] == [0x205, 0x305, 0x185, 0x285, 0x385]
     assert [(p.comm_index, p.map_index) for p in LAYOUT.all] == [
-        (0x1400, 0x1600), (0x1401, 0x1601), (0x1800, 0x1A00), (0x1801, 0x1A01)]
+        (0x1400, 0x1600), (0x1401, 0x1601), (0x1800, 0x1A00), (0x1801, 0x1A01),
+        (0x1802, 0x1A02)]
+    assert [p.transmission_type for p in LAYOUT.all] == [1, 1, 1, 10, 1]
+    assert LAYOUT.every_cycle == {1, 3}
     assert pdo.CONTROLWORD.mapping == 0x60400010
     assert pdo.JOINT_ENCODER.mapping == 0x60E40120
     assert pdo.parse_mapping(0x607A0020) == (0x607A, 0, 32)
-    assert LAYOUT.field('tension') == (2, 1)
-    assert LAYOUT.field('joint_position') == (2, 2)
-    assert pdo.drive_layout().tpdo2.names == ('mode_display',)
+    assert LAYOUT.field('tension') == (1, 2)
+    assert LAYOUT.field('joint_position') == (3, 0)
+    plain = pdo.drive_layout()
+    assert plain.tpdo1.names == ('statusword', 'position') and plain.tpdo3 is None
 
 
 def test_pack_unpack_signed_and_length_checked():
@@ -93,7 +97,7 @@ def test_pack_unpack_signed_and_length_checked():
     assert data == bytes.fromhex('0f00') + (-123456).to_bytes(4, 'little', signed=True) \
         + (-992).to_bytes(2, 'little', signed=True)
     assert LAYOUT.rpdo1.unpack(data) == (0x000F, -123456, -992)
-    assert LAYOUT.tpdo2.unpack(LAYOUT.tpdo2.pack(10, -5, 7)) == (10, -5, 7)
+    assert LAYOUT.tpdo2.unpack(LAYOUT.tpdo2.pack(10, -5)) == (10, -5)
     for bad in (data[:-1], data + b'\x00', b''):
         with pytest.raises(ValueError):
             LAYOUT.rpdo1.unpack(bad)
@@ -106,12 +110,14 @@ def test_frame_bits_and_bus_load():
     assert pdo.frame_bits(8) == 47 + 64 + 24 == 135
     assert pdo.frame_bits(0) == 55
     assert pdo.frame_bits(8, worst_case_stuffing=False) == 111
-    four = [pdo.drive_layout(pdo.tension_entry(0x2200))] * 4     # TPDO2 = 3 bytes
+    four = [pdo.drive_layout(pdo.tension_entry(0x2200))] * 4     # TPDO2: 3 bytes, 1/10
     load = pdo.bus_load(four, 500.0)
-    assert load['frames_per_cycle'] == 13
-    assert load['bits_per_cycle'] == 4 * 135 + 55 + 4 * 135 + 4 * 85
-    assert load['load'] == pytest.approx(1475 * 500 / 1e6)
+    assert load['frames_per_cycle'] == pytest.approx(9.4)
+    assert load['bits_per_cycle'] == pytest.approx(4 * 135 + 55 + 4 * 135 + 4 * 85 / 10)
+    assert load['load'] == pytest.approx(1169 * 500 / 1e6)
     assert pdo.bus_load(four, 1000.0)['load'] > 1.0      # 1 kHz: over capacity
+    heartbeat = pdo.bus_load(four, 500.0, per_second=[(1, 200.0)])['load'] - load['load']
+    assert heartbeat == pytest.approx(200 * 65 / 1e6)
 
 
 def test_object_dictionary_has_the_objects_the_bridge_uses():

@@ -21,6 +21,7 @@ Objects used (index: name, type, unit):
   0x6072 max torque UNSIGNED16 [per mille]; 0x6076 motor rated torque UNSIGNED32 [mN m]
   0x607A target position INT32 [counts]; 0x607D software position limit INT32 x 2 [counts]
   0x605A quick stop option code INT16; 0x6085 quick stop deceleration UNSIGNED32 [counts/s^2]
+  0x605E fault reaction option code INT16 (2: stop on the quick stop ramp, then disable)
   0x603F error code UNSIGNED16; 0x6007 abort connection option code INT16
   0x60E4 additional position actual value INT32 [counts] (a second encoder)
 """
@@ -39,6 +40,7 @@ ERROR_CODE = 0x603F
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
 QUICK_STOP_OPTION = 0x605A
+FAULT_REACTION_OPTION = 0x605E  # INT16: 0 disable at once, 2 quick stop ramp then disable
 MODES_OF_OPERATION = 0x6060
 MODES_OF_OPERATION_DISPLAY = 0x6061
 POSITION_ACTUAL = 0x6064
@@ -75,6 +77,8 @@ ABORT_QUICK_STOP = 3
 QUICK_STOP_THEN_DISABLE = 2
 QUICK_STOP_AND_HOLD = 6
 QUICK_STOP_HOLD_CODES = frozenset((5, 6, 7, 8))
+FAULT_REACTION_DISABLE = 0
+FAULT_REACTION_QUICK_STOP = 2
 
 # --- EMCY error codes (CiA 301 / 402) ----------------------------------------------
 

@@ -82,6 +82,7 @@ def drive_object_dictionary(node_id: int, tension_object=DEFAULT_TENSION_OBJECT,
     add(_var('controlword', ds.CONTROLWORD, 0, U16, 'rw', 0, mappable=True))
     add(_var('statusword', ds.STATUSWORD, 0, U16, 'ro', 0, mappable=True))
     add(_var('quick stop option code', ds.QUICK_STOP_OPTION, 0, I16, 'rw', 2))
+    add(_var('fault reaction option code', ds.FAULT_REACTION_OPTION, 0, I16, 'rw', 0))
     add(_var('modes of operation', ds.MODES_OF_OPERATION, 0, I8, 'rw', 0, mappable=True))
     add(_var('modes of operation display', ds.MODES_OF_OPERATION_DISPLAY, 0, I8, 'ro', 0,
              mappable=True))

@@ -67,10 +67,15 @@ def _params():
               'what the drives watch', low=1, high=127, **ro),
         Param('rate', 500.0, 'SYNC rate (one PDO exchange per cycle); four drives fit one '
               '1 Mbit/s bus up to 500 Hz (docs/hardware.md)', 'Hz', low=10.0, high=500.0, **ro),
+        Param('status_divider', 10, 'TPDO2 (mode display, torque actual) every N-th SYNC; the '
+              'state, position and tension come every SYNC', low=1, high=240, **ro),
         Param('command_mode', 'position', 'position: CSP (mode 8), forwards motor_setpoint; '
               'effort: CST (mode 10), forwards motor_command', choices=COMMAND_MODES, **ro),
         Param('command_timeout', 0.1, 'a command older than this -> hold position', 's',
               low=0.005, high=10.0),
+        Param('effort_max_age_cycles', 3, 'effort mode: a motor_command answering a '
+              'motor_states older than this many cycles (or none of ours) is stale: hold '
+              'position; 0 = judge by command_timeout only', low=0, high=1000),
         Param('watchdog.max_missed_cycles', 3, 'consecutive cycles without every reply -> '
               'quick stop and report', low=1, high=10000),
         Param('heartbeat.period', 0.005, 'period of the bridge heartbeat', 's',
@@ -87,6 +92,8 @@ def _params():
               low=0.1, high=1e4, low_open=False, **ro),
         Param('enable_timeout', 0.5, 'time the drives get to enable on activate', 's',
               low=0.01, high=10.0),
+        Param('boot_timeout', 5.0, 'configure: time the drives get to send their boot-up '
+              'after the NMT reset', 's', low=0.1, high=60.0),
         Param('encoder.lines', 1000, 'encoder lines per revolution (read x4)', low=1,
               high=1 << 20, **ro),
         Param('encoder.mount', 'motor', 'encoder on the motor shaft (before the gearbox) or '
@@ -115,6 +122,9 @@ def _params():
               low=0.0, high=100.0, low_open=True, **ro),
         Param('limits.velocity', 8.0, 'position mode: fastest target motion', 'rad/s',
               low=0.01, high=100.0, **ro),
+        Param('limits.acceleration', 40.0, 'position mode: largest target acceleration '
+              '(6 N m / 0.0626 kg m^2 = 96 rad/s^2 less the spring loads)', 'rad/s^2',
+              low=0.1, high=1e4, **ro),
         Param('limits.following_error', 0.2, 'CSP following error window (0x6065)', 'rad',
               low=1e-4, high=10.0, **ro),
         Param('limits.following_error_timeout', 0.05, 'CSP following error time (0x6066)', 's',
@@ -126,14 +136,18 @@ def _params():
         Param('tension.object_index', 0x2200, 'drive object the tension sensor is read from '
               '(INTEGER16)', low=0x2000, high=0x6FFF, **ro),
         Param('tension.object_subindex', 0, 'its subindex', low=0, high=255, **ro),
-        Param('tension.newton_per_unit', [0.05, 0.05, 0.05, 0.05], 'sensor scale per motor',
+        Param('tension.newton_per_unit', [0.01, 0.01, 0.01, 0.01], 'sensor scale per motor',
               'N', length=4, low=1e-6, high=1e3, **ro),
         Param('tension.offsets', [0.0, 0.0, 0.0, 0.0], 'sensor reading at zero tension per '
               'motor', 'units', length=4, low=-32768.0, high=32767.0, **ro),
         Param('joint_encoder.lines', 1000, 'joint encoder lines per revolution (read x4, on '
               '0x60E4:01 of the joint\'s m1 drive)', low=1, high=1 << 20, **ro),
-        Param('velocity_filter_tau', 0.002, 'first-order filter on the differenced velocities',
-              's', low=0.0, high=1.0),
+        Param('velocity_filter_tau', 0.0, 'first-order filter on the differenced motor '
+              'velocities (0 = none: the encoders resolve 16 urad; a lag here is phase lag in '
+              'the PIDs\' D term)', 's', low=0.0, high=1.0),
+        Param('joint_velocity_filter_tau', 0.03, 'first-order filter on the differenced joint '
+              'velocities (q from tensions is noisy at low tension; the decoupler\'s damping '
+              'injection reads q\')', 's', low=0.0, high=1.0),
         Param('autostart', 'none', 'lifecycle transitions the node makes by itself at start',
               choices=AUTOSTART, **ro),
     ] + _motor_params()
@@ -188,7 +202,9 @@ class BridgeConfig:
     position_limits: Tuple[float, float]
     torque_limit: float
     velocity_limit: float
+    acceleration_limit: float
     velocity_filter_tau: float
+    joint_velocity_filter_tau: float
 
     @property
     def period(self) -> float:
@@ -226,7 +242,9 @@ def bridge_config(values: dict) -> BridgeConfig:
         tension_source=values['tension_source'],
         position_limits=(values['limits.position_min'], values['limits.position_max']),
         torque_limit=values['limits.torque'], velocity_limit=values['limits.velocity'],
-        velocity_filter_tau=values['velocity_filter_tau'])
+        acceleration_limit=values['limits.acceleration'],
+        velocity_filter_tau=values['velocity_filter_tau'],
+        joint_velocity_filter_tau=values['joint_velocity_filter_tau'])
 
 
 def default_values(**overrides) -> dict:
@@ -237,3 +255,26 @@ def default_values(**overrides) -> dict:
         raise KeyError(f'unknown bridge parameters {sorted(unknown)}')
     values.update(overrides)
     return values
+
+
+def drive_settings(config: BridgeConfig, axis: AxisScaling):
+    """[(index, subindex, value)] the bridge writes to a drive at configure (in drive
+    units, through its zeroed ``axis``): limits, reactions, heartbeats, cycle, mode."""
+    v, c = config.values, config
+    lo, hi = axis.position_limits(*c.position_limits)
+    return [
+        (ds.SOFTWARE_POSITION_LIMIT, 1, lo), (ds.SOFTWARE_POSITION_LIMIT, 2, hi),
+        (ds.MAX_TORQUE, 0, axis.permille_magnitude(c.torque_limit)),
+        (ds.FOLLOWING_ERROR_WINDOW, 0, round(v['limits.following_error'] * axis.counts_per_rad)),
+        (ds.FOLLOWING_ERROR_TIMEOUT, 0, round(v['limits.following_error_timeout'] * 1e3)),
+        (ds.QUICK_STOP_OPTION, 0, ds.QUICK_STOP_AND_HOLD if v['quick_stop.hold']
+         else ds.QUICK_STOP_THEN_DISABLE),
+        (ds.FAULT_REACTION_OPTION, 0, ds.FAULT_REACTION_QUICK_STOP),
+        (ds.QUICK_STOP_DECELERATION, 0, round(v['quick_stop.deceleration'] * axis.counts_per_rad)),
+        (ds.ABORT_CONNECTION_OPTION, 0, DRIVE_REACTIONS[v['drive_reaction']]),
+        (ds.HEARTBEAT_CONSUMER, 1, v['host_node_id'] << 16 |
+         max(1, round(v['heartbeat.consumer_time'] * 1e3))),
+        (ds.HEARTBEAT_PRODUCER, 0, round(v['heartbeat.drive_period'] * 1e3)),
+        (ds.COMM_CYCLE_PERIOD, 0, round(c.period * 1e6)),
+        (ds.MODES_OF_OPERATION, 0, ds.MODE_CSP),
+    ]

@@ -4,21 +4,26 @@ The layout the bridge writes to every drive at configure (docs/hardware.md
 has the bus-load budget of it):
 
   RPDO1 (0x200 + id, sync)  controlword 0x6040 u16 | target position 0x607A i32 |
-                            target torque 0x6071 i16                 8 bytes
-  RPDO2 (0x300 + id, sync)  modes of operation 0x6060 i8             1 byte, on change only
-  TPDO1 (0x180 + id, sync)  statusword 0x6041 u16 | position actual 0x6064 i32 |
-                            torque actual 0x6077 i16                 8 bytes
-  TPDO2 (0x280 + id, sync)  modes of operation display 0x6061 i8 [| tension input i16]
-                            [| joint encoder 0x60E4:01 i32]          1 to 7 bytes
+                            target torque 0x6071 i16                 8 bytes, every cycle
+  RPDO2 (0x300 + id, sync)  modes of operation 0x6060 i8             1 byte, on a change
+  TPDO1 (0x180 + id, sync)  statusword 0x6041 u16 | position actual 0x6064 i32
+                            [| tension input i16]                    6 or 8 bytes, every SYNC
+  TPDO2 (0x280 + id, 1/N)   modes of operation display 0x6061 i8 |
+                            torque actual 0x6077 i16                 3 bytes, every N-th SYNC
+  TPDO3 (0x380 + id, sync)  joint encoder 0x60E4:01 i32              4 bytes, only on the m1
+                                                                     drive of a joint, if any
 
 "sync" is transmission type 1: a drive applies RPDO data at the next SYNC
-and sends its TPDOs on every SYNC with the values sampled at it. Both
-targets travel in both modes: in CSP the drive follows the position and
-ignores the torque, in CST the reverse; the bridge always fills the unused
-one sensibly (the actual position, zero torque), so a mode change (hold
-position while the effort commands are stale) never jumps. Velocity is not
-mapped: the bridge differences positions sampled at successive SYNCs (it
-would cost 4 x 95 bits per cycle, see docs/hardware.md).
+and sends its TPDOs at every SYNC with the values sampled at it (type N:
+every N-th SYNC). Both targets travel in both modes: in CSP the drive follows
+the position and ignores the torque, in CST the reverse; the bridge always
+fills the unused one sensibly (the actual position, zero torque), so a mode
+change (hold position while the effort commands are stale) never jumps.
+What the loop needs every cycle (state, position, tension) is in one frame
+per drive; the mode and torque actual (for monitoring and motor_states
+effort) come every N-th cycle. Velocity is not mapped: the bridge differences
+positions sampled at successive SYNCs. docs/hardware.md has the frames and
+bits this saves.
 """
 
 from dataclasses import dataclass
@@ -130,37 +135,47 @@ class PdoLayout:
 
 @dataclass(frozen=True)
 class DriveLayout:
-    """The four PDOs the bridge maps on one drive."""
+    """The PDOs the bridge maps on one drive (tpdo3 only with a joint encoder)."""
 
     rpdo1: PdoLayout
     rpdo2: PdoLayout
     tpdo1: PdoLayout
     tpdo2: PdoLayout
+    tpdo3: PdoLayout = None
 
     @property
     def all(self):
-        return (self.rpdo1, self.rpdo2, self.tpdo1, self.tpdo2)
+        return tuple(p for p in (self.rpdo1, self.rpdo2, self.tpdo1, self.tpdo2, self.tpdo3)
+                     if p is not None)
+
+    @property
+    def transmitted(self):
+        return tuple(p for p in (self.tpdo1, self.tpdo2, self.tpdo3) if p is not None)
+
+    @property
+    def every_cycle(self):
+        """The TPDO numbers a complete cycle has from this drive."""
+        return frozenset(p.number for p in self.transmitted if p.transmission_type <= 1)
 
     def field(self, name: str):
         """(TPDO number, position in its values) of a transmitted field, or None."""
-        for pdo in (self.tpdo1, self.tpdo2):
+        for pdo in self.transmitted:
             if name in pdo.names:
                 return pdo.number, pdo.names.index(name)
         return None
 
 
-def drive_layout(tension: Entry = None, joint_encoder: bool = False) -> DriveLayout:
-    """The bridge's mapping for one drive: with its tension input and/or joint encoder."""
-    tx2 = [MODE_DISPLAY]
-    if tension is not None:
-        tx2.append(tension)
-    if joint_encoder:
-        tx2.append(JOINT_ENCODER)
+def drive_layout(tension: Entry = None, joint_encoder: bool = False,
+                 status_divider: int = 10) -> DriveLayout:
+    """The bridge's mapping for one drive: with its tension input and/or joint encoder;
+    TPDO2 (mode display, torque actual) every ``status_divider``-th SYNC."""
+    tx1 = [STATUSWORD, POSITION] + ([tension] if tension is not None else [])
     return DriveLayout(
         rpdo1=PdoLayout(RX, 1, (CONTROLWORD, TARGET_POSITION, TARGET_TORQUE)),
         rpdo2=PdoLayout(RX, 2, (MODE,)),
-        tpdo1=PdoLayout(TX, 1, (STATUSWORD, POSITION, TORQUE)),
-        tpdo2=PdoLayout(TX, 2, tuple(tx2)),
+        tpdo1=PdoLayout(TX, 1, tuple(tx1)),
+        tpdo2=PdoLayout(TX, 2, (MODE_DISPLAY, TORQUE), transmission_type=status_divider),
+        tpdo3=PdoLayout(TX, 3, (JOINT_ENCODER,)) if joint_encoder else None,
     )
 
 
@@ -179,23 +194,24 @@ def frame_bits(data_bytes: int, worst_case_stuffing: bool = True) -> int:
 
 
 def cycle_frames(layouts, sync=True):
-    """[(label, data bytes)] of the frames of one SYNC cycle for these drive layouts
-    (RPDO2 only goes out on a mode change, so it is not counted)."""
-    frames = [(f'RPDO1 node {i}', lay.rpdo1.size) for i, lay in enumerate(layouts)]
+    """[(label, data bytes, frames per cycle)] of one SYNC cycle for these drive layouts
+    (a TPDO sent every N-th SYNC counts 1/N; RPDO2 only goes out on a mode change)."""
+    frames = [(f'RPDO1 drive {i}', lay.rpdo1.size, 1.0) for i, lay in enumerate(layouts)]
     if sync:
-        frames.append(('SYNC', 0))
+        frames.append(('SYNC', 0, 1.0))
     for i, lay in enumerate(layouts):
-        frames.append((f'TPDO1 node {i}', lay.tpdo1.size))
-        frames.append((f'TPDO2 node {i}', lay.tpdo2.size))
+        for p in lay.transmitted:
+            frames.append((f'{p.name} drive {i}', p.size, 1.0 / max(p.transmission_type, 1)))
     return frames
 
 
 def bus_load(layouts, rate_hz: float, bitrate: float = 1e6, worst_case_stuffing=True,
-             heartbeat_hz: float = 0.0) -> dict:
-    """Frames and bits per cycle and the bus load fraction at ``rate_hz``."""
+             per_second=()) -> dict:
+    """Frames and bits per cycle (averaged) and the bus load fraction at ``rate_hz``;
+    ``per_second``: [(data bytes, frames/s)] of non-cyclic traffic (heartbeats)."""
     frames = cycle_frames(layouts)
-    bits = sum(frame_bits(n, worst_case_stuffing) for _, n in frames)
-    extra = heartbeat_hz * frame_bits(1, worst_case_stuffing)
-    return {'frames_per_cycle': len(frames), 'bits_per_cycle': bits,
+    bits = sum(share * frame_bits(n, worst_case_stuffing) for _, n, share in frames)
+    extra = sum(rate * frame_bits(n, worst_case_stuffing) for n, rate in per_second)
+    return {'frames_per_cycle': sum(share for _, _, share in frames), 'bits_per_cycle': bits,
             'load': (bits * rate_hz + extra) / bitrate,
             'cycle_time_us': bits / bitrate * 1e6}

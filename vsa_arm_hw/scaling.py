@@ -108,7 +108,7 @@ class AxisScaling:
 class TensionScaling:
     """Raw sensor value -> tendon tension [N]: F = (raw - offset) * newton_per_unit."""
 
-    newton_per_unit: float = 0.05
+    newton_per_unit: float = 0.01
     offset: float = 0.0
 
     def tension(self, raw: int) -> float:

@@ -14,7 +14,8 @@ positive torque increases the count):
   (0x6072); following error (0x6065 window for 0x6066 ms) faults in CSP;
 * quick stop: the position loop tracks a stop at the quick stop deceleration
   (0x6085) and holds there (0x605A 5-8) or then disables (1-4);
-* fault: fault reaction (torque off), fault until a fault reset edge, error
+* fault: fault reaction (0x605E: 0 torque off at once, 2 stop on the quick
+  stop ramp first), then fault until a fault reset edge, error
   code 0x603F, EMCY on entry and an EMCY error reset on leaving;
 * communication loss: the heartbeat consumer (0x1016) watches the host's
   heartbeat once it has seen one; on timeout EMCY 0x8130 and the 0x6007
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 import math
 
 from vsa_arm_hw import cia402 as ds
-from vsa_arm_hw.cia402 import Command as C, State as S
+from vsa_arm_hw.cia402 import State as S
 from vsa_arm_hw.scaling import AxisScaling
 
 
@@ -41,6 +42,8 @@ class PositionLoopGains:
     d: float = 6.0               # N m s/rad, on the velocity error (with feed-forward)
     i_clamp: float = 3.0         # N m, bound of the integral term
     peak_torque: float = 6.0     # N m at the output, what the amplifier can give
+    holding_torque: float = 0.5  # N m at the output: gearbox friction holds a disabled
+                                 #   motor against loads below it (ASSUMPTION; 0 = free)
 
 
 class DriveModel:
@@ -60,6 +63,7 @@ class DriveModel:
         self.following_timeout = 0             # 0x6066 [ms]
         self.quick_stop_option = ds.QUICK_STOP_THEN_DISABLE            # 0x605A
         self.quick_stop_deceleration = 0x7FFFFFFF                       # 0x6085 [counts/s^2]
+        self.fault_reaction = ds.FAULT_REACTION_DISABLE                 # 0x605E
         self.abort_option = ds.ABORT_FAULT     # 0x6007
         self.consumer_node = 0                 # 0x1016:01 node id, time [ms]
         self.consumer_time_ms = 0
@@ -79,6 +83,8 @@ class DriveModel:
         self._comm_lost = False
         self._reset_control(0.0, 0.0, 0.0)
         self._last_sync = None
+        self._held_at = None
+        self._fault_stop = False
         self.torque = 0.0                      # output torque of the last control step [N m]
 
     # --- inputs --------------------------------------------------------------
@@ -133,7 +139,12 @@ class DriveModel:
         """Enter fault reaction with ``code`` (0x603F), EMCY."""
         if ds.is_faulted(self.state):
             return
+        stopping = self.state in (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE) and \
+            self.fault_reaction == ds.FAULT_REACTION_QUICK_STOP
         self.state = S.FAULT_REACTION_ACTIVE
+        self._fault_stop = stopping
+        if stopping:
+            self._start_stop(t)
         self.error_code = code
         self.fault_time = t
         self.emcy.append((code, 0x01, b'\x00' * 5))
@@ -157,22 +168,23 @@ class DriveModel:
     # --- the control step ---------------------------------------------------------
 
     def check(self, t: float):
-        """Time-based supervision: heartbeat consumer, fault reaction completion."""
+        """Supervision at wall time t [s] (the runtime calls it every millisecond):
+        heartbeat consumer, fault reaction completion."""
         if self.consumer_time_ms and self._heartbeat_seen is not None and not self._comm_lost \
                 and t - self._heartbeat_seen > self.consumer_time_ms * 1e-3:
             self._comm_lost = True
             self.emcy.append((ds.EMCY_HEARTBEAT, 0x11, bytes([self.consumer_node, 0, 0, 0, 0])))
             self._on_comm_loss(t)
-        if self.state is S.FAULT_REACTION_ACTIVE:
+        if self.state is S.FAULT_REACTION_ACTIVE and not self._fault_stop:
             self.state = S.FAULT      # fault reaction 0x605E = 0: disable the drive function
 
     def control(self, t: float, dt: float, theta: float, omega: float) -> float:
-        """The torque [N m, plant frame] over the next dt [s] for motor state theta, omega."""
+        """The torque [N m, plant frame] on the motor over the next dt [s] for motor state
+        theta, omega: the drive's output, or the gearbox friction while disabled."""
         d = self.scaling.direction
         cpr = self.scaling.counts_per_rad
         x, v = self.scaling.zero_counts / cpr + d * theta, d * omega    # drive frame: counts / cpr
         self._x, self._v = x, v
-        self.check(t)
         tau = 0.0
         self.internal_limit = False
         if self.state is S.OPERATION_ENABLED:
@@ -187,17 +199,24 @@ class DriveModel:
                 if (x >= hi and tau > 0.0) or (x <= lo and tau < 0.0):
                     tau = 0.0
                     self.internal_limit = True
-        elif self.state is S.QUICK_STOP_ACTIVE:
+        elif self.state is S.QUICK_STOP_ACTIVE or (self.state is S.FAULT_REACTION_ACTIVE
+                                                   and self._fault_stop):
             ref, ref_v, stopped = self._stop_reference(t)
             tau = self._position_loop(ref, ref_v, x, v, dt)
-            if stopped and self.quick_stop_option not in ds.QUICK_STOP_HOLD_CODES:
+            if stopped and self.state is S.FAULT_REACTION_ACTIVE:
+                self.state = S.FAULT               # 0x605E = 2: stopped on the ramp, disable
+            elif stopped and self.quick_stop_option not in ds.QUICK_STOP_HOLD_CODES:
                 self.state = S.SWITCH_ON_DISABLED
-        if self.state not in (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE):
-            tau = 0.0
+        friction = 0.0
+        if self.state not in (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE) and not (
+                self.state is S.FAULT_REACTION_ACTIVE and self._fault_stop):
+            tau, friction = 0.0, self._friction(x, v)
+        else:
+            self._held_at = None
         limit = min(self.max_torque * self.scaling.torque_per_permille, self.gains.peak_torque)
         tau = min(max(tau, -limit), limit)
-        self.torque = d * tau
-        return self.torque
+        self.torque = d * tau                  # what the drive reports (0x6077)
+        return d * (tau + friction)
 
     # --- internals ---------------------------------------------------------------
 
@@ -278,6 +297,17 @@ class DriveModel:
         if tau >= t_stop:
             return self._stop_x0 + s * v0 * v0 / (2 * a), 0.0, True
         return self._stop_x0 + v0 * tau - s * 0.5 * a * tau * tau, v0 - s * a * tau, False
+
+    def _friction(self, x, v):
+        """A disabled motor: the gearbox's static friction (stick up to holding_torque)."""
+        if self._held_at is None:
+            self._held_at = x
+        hold = self.gains.holding_torque
+        tau = self.gains.p * (self._held_at - x) - self.gains.d * v
+        if abs(tau) > hold:            # slipping: the stick point moves with the motor
+            self._held_at = x
+            return math.copysign(hold, tau)
+        return tau
 
     def _position_loop(self, ref, ref_v, x, v, dt):
         g = self.gains

@@ -36,8 +36,11 @@ from .drive_sim_bus import SimulatedDrive
 from .integrator import Simulation
 from .plant import ArmPlant, JOINT_OF_MOTOR, initial_state
 
-FREE_RUN_LAG_S = 0.005        # physics kept at most this far behind wall time without SYNC
-HOUSEKEEPING_PERIOD_S = 0.001
+FREE_RUN_LAG_S = 0.005        # timing wall: physics at most this far behind wall time
+FREE_RUN_AFTER_S = 0.5        # timing sync: physics runs on its own after this without SYNC
+HOUSEKEEPING_PERIOD_S = 0.002
+STALE_SYNC_PERIODS = 3        # a SYNC that waited longer in our queue is dropped
+TIMINGS = ('sync', 'wall')
 
 
 @dataclass(frozen=True)
@@ -71,15 +74,23 @@ class DriveSimConfig:
     control_period: float = 0.001                              # s, drive loops and plant
     gains: PositionLoopGains = PositionLoopGains()
     jit: Optional[bool] = None
+    # sync: each SYNC advances the plant by the time since the last one, at most two
+    #   SYNC periods: a master stalled by a busy machine stretches simulated time
+    #   instead of meeting a plant that ran on without control (like joint_sim,
+    #   which skips late ticks); only without any SYNC for FREE_RUN_AFTER_S (bus
+    #   silence, a dead master) the plant runs on in wall time. wall: the plant
+    #   always follows wall time, as the rig does.
+    timing: str = 'sync'
 
 
 class DriveSimulator:
     """Four drives + the plant on one bus; ``start()``, ``stop()``, faults, ``snapshot()``."""
 
-    def __init__(self, config: DriveSimConfig, bus):
+    def __init__(self, config: DriveSimConfig, bus, clock=time.monotonic):
         if len(config.wiring) != 4:
             raise ValueError('drive_sim needs the wiring of 4 drives (motors order)')
         self.config = config
+        self.clock = clock
         self.lock = threading.RLock()
         self.network = GatedNetwork(bus)
         self.network.notify = self._locked(self.network.notify)
@@ -96,7 +107,8 @@ class DriveSimulator:
             model = DriveModel(w.node_id, axis, PositionLoopGains(**{
                 **config.gains.__dict__, 'peak_torque': peak}))
             self.drives.append(SimulatedDrive(model, self.network, w.tension_object,
-                                              round(w.rated_torque * 1000), time.monotonic))
+                                              round(w.rated_torque * 1000),
+                                              lambda: self.physics_time, clock))
             joint = None
             if w.joint_encoder_lines:
                 joint = AxisScaling(counts_per_rad(w.joint_encoder_lines, 'output', 1.0),
@@ -106,9 +118,13 @@ class DriveSimulator:
             self.joint_axes.append(joint)
         self.network.subscribe(0x80, self._on_sync)
         self.network.subscribe(0, self._on_nmt)
+        if config.timing not in TIMINGS:
+            raise ValueError(f'timing must be one of {TIMINGS}, got {config.timing!r}')
         self.open_winding = [False] * 4
         self.syncs = 0
-        self._t0 = None
+        self.stale_syncs = 0
+        self._t0 = 0.0
+        self._last_sync = self._last_tick = None
         self._stop = threading.Event()
         self._thread = None
         self._update_inputs()
@@ -122,13 +138,21 @@ class DriveSimulator:
     # --- life cycle --------------------------------------------------------------
 
     def start(self):
-        self._t0 = time.monotonic()
+        """Connect and run: the bus's notifier thread and the housekeeping thread."""
         self.network.connect()
+        self.boot()
+        self._thread = threading.Thread(target=self._housekeeping, name='drive_sim', daemon=True)
+        self._thread.start()
+        return self
+
+    def boot(self):
+        """Power on (without threads: then frames go in through ``network.notify`` and
+        time advances through ``tick``, for lockstep tests)."""
+        self._t0 = self._last_tick = self.clock()
         with self.lock:
             for drive in self.drives:
                 drive.boot()
-        self._thread = threading.Thread(target=self._housekeeping, name='drive_sim', daemon=True)
-        self._thread.start()
+        self._next_beat = [0.0] * 4
         return self
 
     def stop(self):
@@ -151,7 +175,7 @@ class DriveSimulator:
 
     def inject_fault(self, motor: int, code: int = ds.EMCY_CURRENT):
         with self.lock:
-            self.drives[motor].model.fault(code, time.monotonic())
+            self.drives[motor].model.fault(code, self.clock())
             self.drives[motor].drain_emcy()
 
     def set_open_winding(self, motor: int, open_: bool):
@@ -174,6 +198,11 @@ class DriveSimulator:
                     for r in (d.rejected + d.model.rejected)]
 
     # --- the physics ----------------------------------------------------------------
+
+    @property
+    def physics_time(self):
+        """The plant's time on the clock's scale [s] (behind it after stalls, timing sync)."""
+        return self._t0 + self.sim.steps * self.sim.dt
 
     def _advance(self, t):
         """Step the plant on its grid up to wall time t [s] (at most 1 s at once)."""
@@ -205,14 +234,30 @@ class DriveSimulator:
     # --- bus callbacks (notifier thread, under the lock) ---------------------------------
 
     def _on_sync(self, cob_id, data, timestamp):
-        now = time.monotonic()
-        self._advance(now)
+        now = self.clock()
+        if not all([d.check_sync(data) for d in self.drives]):
+            return
+        nominal = self.drives[0].model.cycle_period or 2e-3
+        waited = time.time() - timestamp if timestamp else 0.0   # python-can stamps: time.time()
+        if waited > STALE_SYNC_PERIODS * nominal and self._last_sync is not None:
+            self.stale_syncs += 1      # queued while this process was starved: a real drive
+            return                     # never sees it late, so it is as good as lost
+        # timing sync: the plant advances by the interval between the SYNCs' stamps
+        # (when they were sent: what the bridge's dt is), not between their handling
+        # here, which this process's scheduling would add to every sample
+        stamp = timestamp if timestamp else now
+        if self.config.timing == 'wall' or self._last_sync is None:
+            self._advance(now)
+        else:
+            gap = stamp - self._last_sync_stamp
+            self._advance(self.physics_time + min(max(gap, 0.0), 2.0 * nominal))
+        self._last_sync, self._last_sync_stamp = now, stamp
         self.syncs += 1
+        t = self.physics_time
         frames = []
         for drive in self.drives:
-            if drive.check_sync(data):
-                frames += drive.tpdo_frames(drive.inputs[(ds.POSITION_ACTUAL, 0)])
-                drive.model.sync(now)
+            frames += drive.tpdo_frames(drive.inputs[(ds.POSITION_ACTUAL, 0)])
+            drive.model.sync(t)
         for cob, payload in frames:
             self.network.send_message(cob, payload)
         for drive in self.drives:
@@ -223,18 +268,24 @@ class DriveSimulator:
             for drive in self.drives:
                 drive.on_nmt(data[0], data[1])
 
-    def _housekeeping(self):
-        next_beat = [0.0] * 4
-        while not self._stop.wait(HOUSEKEEPING_PERIOD_S):
-            now = time.monotonic()
-            frames = []
-            with self.lock:
+    def tick(self, now):
+        """Housekeeping at ``now``: physics without SYNC, heartbeat consumers, heartbeats."""
+        frames = []
+        with self.lock:
+            if self.config.timing == 'wall':
                 self._advance(now - FREE_RUN_LAG_S)
-                for i, drive in enumerate(self.drives):
-                    drive.model.check(now)
-                    drive.drain_emcy()
-                    if drive.heartbeat_ms and now >= next_beat[i]:
-                        next_beat[i] = now + drive.heartbeat_ms * 1e-3
-                        frames.append(drive.heartbeat_frame())
-            for cob, payload in frames:
-                self.network.send_message(cob, payload)
+            elif self._last_sync is None or now - self._last_sync > FREE_RUN_AFTER_S:
+                self._advance(self.physics_time + min(now - self._last_tick, 0.1))
+            self._last_tick = now
+            for i, drive in enumerate(self.drives):
+                drive.model.check(now)
+                drive.drain_emcy()
+                if drive.heartbeat_ms and now >= self._next_beat[i]:
+                    self._next_beat[i] = now + drive.heartbeat_ms * 1e-3
+                    frames.append(drive.heartbeat_frame())
+        for cob, payload in frames:
+            self.network.send_message(cob, payload)
+
+    def _housekeeping(self):
+        while not self._stop.wait(HOUSEKEEPING_PERIOD_S):
+            self.tick(self.clock())

@@ -53,11 +53,13 @@ class _Pdo:
 class SimulatedDrive:
     """A DriveModel behind a LocalNode on a canopen Network."""
 
-    def __init__(self, model, network, tension_object=None, rated_torque_mnm=90, clock=None):
+    def __init__(self, model, network, tension_object=None, rated_torque_mnm=90, clock=None,
+                 wall_clock=None):
         self.model = model
         self.node_id = node_id = model.node_id
         self.network = network
-        self.clock = clock
+        self.clock = clock                 # the model's time (the plant's)
+        self.wall_clock = wall_clock or clock   # heartbeats are timed in wall time
         self.od = drive_object_dictionary(node_id, tension_object, rated_torque_mnm)
         self.tension_object = tension_object
         self.node = canopen.LocalNode(node_id, self.od)
@@ -72,6 +74,7 @@ class SimulatedDrive:
         self.heartbeat_ms = 0
         self.pdos = {(k, n): _Pdo(k, n, node_id) for k in (pdom.RX, pdom.TX) for n in (1, 2, 3, 4)}
         self._rx_by_cob = {}
+        self._tx_sync = []
         self.inputs = {}                   # (index, sub) -> value of wired signals (tension, ...)
         self.rejected = []
         for n in (1, 2, 3, 4):
@@ -147,6 +150,9 @@ class SimulatedDrive:
         elif index == ds.QUICK_STOP_OPTION:
             self._in_range('0x605A', value, 0, 8)
             m.quick_stop_option = value
+        elif index == ds.FAULT_REACTION_OPTION:
+            self._in_range('0x605E', value, 0, 2)
+            m.fault_reaction = value
         elif index == ds.MAX_TORQUE:
             m.max_torque = value
         elif index == ds.SOFTWARE_POSITION_LIMIT:
@@ -183,13 +189,18 @@ class SimulatedDrive:
             else:
                 p.layout = None
             p.cob_id = value
+            p.keys = [(e.index, e.subindex) for e in p.layout.entries] if p.layout else []
             self._rx_by_cob = {q.cob_id & 0x7FF: q for q in self.pdos.values()
                                if q.layout_kind == pdom.RX and q.valid}
+            self._tx_sync = [q for q in self.pdos.values() if q.layout_kind == pdom.TX and
+                             q.layout is not None and q.transmission_type <= 240]
         elif subindex == 2:
             if not (value <= 240 or value in (254, 255)):
                 self._reject('sdo', f'transmission type {value} not supported',
                              abort=ds.SDO_ABORT_VALUE_RANGE)
             p.transmission_type = value
+            self._tx_sync = [q for q in self.pdos.values() if q.layout_kind == pdom.TX and
+                             q.layout is not None and q.transmission_type <= 240]
 
     def _entry_of(self, p, word):
         index, subindex, bits = pdom.parse_mapping(word)
@@ -254,27 +265,31 @@ class SimulatedDrive:
                 self.model.apply(entry.name, value, now)
 
     def on_host_heartbeat(self, cob_id, data, timestamp):
-        self.model.host_heartbeat(cob_id - 0x700, self._now())
+        self.model.host_heartbeat(cob_id - 0x700, self.wall_clock())
 
     def tpdo_frames(self, position_counts):
         """The TPDO frames due at this SYNC (values sampled now)."""
         if self.nmt_state != NMT_OPERATIONAL:
             return []
         m = self.model
-        values = {(ds.STATUSWORD, 0): m.statusword(), (ds.POSITION_ACTUAL, 0): position_counts,
-                  (ds.TORQUE_ACTUAL, 0): m.torque_permille(),
-                  (ds.MODES_OF_OPERATION_DISPLAY, 0): m.mode, (ds.ERROR_CODE, 0): m.error_code,
-                  (ds.ERROR_REGISTER, 0): 1 if ds.is_faulted(m.state) else 0}
-        values.update(self.inputs)
+        live = {(ds.STATUSWORD, 0): m.statusword, (ds.TORQUE_ACTUAL, 0): m.torque_permille,
+                (ds.MODES_OF_OPERATION_DISPLAY, 0): lambda: m.mode,
+                (ds.ERROR_CODE, 0): lambda: m.error_code,
+                (ds.ERROR_REGISTER, 0): lambda: 1 if ds.is_faulted(m.state) else 0}
         frames = []
-        for (kind, _n), p in self.pdos.items():
-            if kind != pdom.TX or p.layout is None or p.transmission_type > 240:
-                continue
+        for p in self._tx_sync:
             p.sync_count += 1
             if p.transmission_type > 1 and p.sync_count % p.transmission_type:
                 continue
-            frames.append((p.cob_id & 0x7FF, p.layout.pack(
-                *(values.get((e.index, e.subindex), 0) for e in p.layout.entries))))
+            values = []
+            for key in p.keys:
+                if key == (ds.POSITION_ACTUAL, 0):
+                    values.append(position_counts)
+                elif key in live:
+                    values.append(live[key]())
+                else:
+                    values.append(self.inputs.get(key, 0))
+            frames.append((p.cob_id & 0x7FF, p.layout.pack(*values)))
         return frames
 
     def check_sync(self, data) -> bool:

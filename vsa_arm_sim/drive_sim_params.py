@@ -38,7 +38,7 @@ def _params():
         Param('tension.enabled', True, 'tension sensors wired to the drives', **ro),
         Param('tension.object_index', 0x2200, 'the drives\' input object for them',
               low=0x2000, high=0x6FFF, **ro),
-        Param('tension.newton_per_unit', 0.05, 'sensor scale', 'N', low=1e-6, high=1e3, **ro),
+        Param('tension.newton_per_unit', 0.01, 'sensor scale', 'N', low=1e-6, high=1e3, **ro),
         Param('joint_encoder.lines', 0, 'joint encoders on the m1 drives (0 = none)', low=0,
               high=1 << 20, **ro),
         Param('position_loop.p', g.p, 'drive position loop P', 'N m/rad', low=0.0, high=1e5,

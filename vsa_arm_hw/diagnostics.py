@@ -1,0 +1,77 @@
+"""The bridge's health as plain entries for /diagnostics (pure, no rclpy).
+
+``entries(core, stats, now)`` -> [(name, level, message, {key: value})] with
+level 0 OK, 1 WARN, 2 ERROR (diagnostic_msgs/DiagnosticStatus levels): one for
+the bridge (achieved rate, late and incomplete cycles, SYNC -> replies
+latency, trip, stale commands named, command ages) and one per drive (power
+state, mode, error code 0x603F / last EMCY, NMT state from its heartbeat, age
+of its heartbeat, missed replies).
+"""
+
+import math
+
+from . import cia402 as ds
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+def _percentile(values, p):
+    if not values:
+        return math.nan
+    s = sorted(values)
+    return s[min(len(s) - 1, int(round(p / 100.0 * (len(s) - 1))))]
+
+
+def entries(core, stats, now, name='hardware_bridge'):
+    c = core.config
+    lat = list(stats.latencies)[-1000:]
+    holding = [d.motor for d in core.drives if core.enabled and d.holding]
+    ages = {}
+    for d in core.drives:
+        at = d.setpoint_at if c.command_mode == 'position' else d.effort_at
+        ages[d.motor] = now - at
+    level = ERROR if core.trip else (WARN if holding or stats.late else OK)
+    if core.trip:
+        message = f'halted: {core.trip} (call ~/recover)'
+    elif not core.enabled:
+        message = 'drives halted (inactive)'
+    elif holding:
+        message = f'stale {"motor_setpoint" if c.command_mode == "position" else "motor_command"}'\
+                  f' for {holding}: holding position'
+    else:
+        message = f'{c.command_mode} mode, following commands'
+    bridge = {
+        'command_mode': c.command_mode,
+        'rate_nominal_hz': f'{c.rate:g}',
+        'rate_achieved_hz': f'{stats.rate:.1f}',
+        'cycles': str(stats.cycles),
+        'cycles_with_every_reply': str(stats.complete),
+        'late_cycles': str(stats.late),
+        'incomplete_cycles': str(core.missed_total),
+        'sync_to_replies_p50_us': f'{_percentile(lat, 50) * 1e6:.0f}',
+        'sync_to_replies_p99_us': f'{_percentile(lat, 99) * 1e6:.0f}',
+        'stale_inputs': ','.join(holding),
+        **{f'command_age_{m}_s': (f'{a:.3f}' if math.isfinite(a) else 'never')
+           for m, a in ages.items()},
+    }
+    out = [(f'{name}: bridge', level, message, bridge)]
+    for d in core.drives:
+        faulted = ds.is_faulted(d.state)
+        lvl = ERROR if faulted else (WARN if d.state is None or
+                                     (core.enabled and d.state is not ds.State.OPERATION_ENABLED)
+                                     else OK)
+        hb_age = now - d.heartbeat_at if d.heartbeat_at is not None else math.inf
+        values = {
+            'node_id': str(d.node_id),
+            'state': d.state.value if d.state else 'no reply',
+            'statusword': f'{d.statusword:#06x}',
+            'mode': ds.MODE_NAMES.get(d.mode_display, str(d.mode_display)),
+            'error_code': f'{d.error_code:#06x} {ds.emcy_text(d.error_code)}',
+            'nmt_state': {0: 'boot-up', 4: 'stopped', 5: 'operational',
+                          127: 'pre-operational'}.get(d.nmt_state, str(d.nmt_state)),
+            'heartbeat_age_s': f'{hb_age:.3f}' if math.isfinite(hb_age) else 'never',
+            'missed_replies': str(d.missed_total),
+        }
+        text = values['state'] + (f', error {values["error_code"]}' if faulted else '')
+        out.append((f'{name}: {d.motor} drive', lvl, text, values))
+    return out
