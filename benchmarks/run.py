@@ -499,6 +499,13 @@ def pure_costs(ctx):
                        f'{fmt(wire["rclpy_build_serialize_us"], 1)} us')]}
 
 
+# --- hardware bridge (issue 12): benchmarks/bench_bridge.py ------------------------------
+
+from bench_bridge import bridge_udp, echo_yardstick   # noqa: E402
+register('bridge_udp_500hz', bridge_udp)
+register('bridge_echo_yardstick', echo_yardstick)
+
+
 # --- targets (issue 6) --------------------------------------------------------------------
 
 def _get(results, name, *keys):
@@ -525,6 +532,15 @@ TARGETS = [
      'latency_decoupler', ('ratio_p50',), lambda v: v <= 1.3),
     ('headless simulator RTF >= 100 (2-DOF, 1 ms steps, default stepper)',
      'sim_headless', ('rtf_default',), lambda v: v >= 100.0),
+    ('bridge, 4 drives at 500 Hz over udp: >= 99.5 % of cycles with every reply',
+     'bridge_udp_500hz', ('complete_fraction',), lambda v: v >= 0.995),
+    ('bridge: SYNC -> all replies p99 < 1 ms',
+     'bridge_udp_500hz', ('sync_to_replies_p99_us',), lambda v: v < 1000.0),
+    ('bridge: CPU < 0.3 core', 'bridge_udp_500hz', ('cpu_bridge_core',), lambda v: v < 0.3),
+    ('bridge: bus silence -> quick stop within 20 ms (bus time)',
+     'bridge_udp_500hz', ('bridge_reaction_ms',), lambda v: v <= 20.0),
+    ('drives: bridge silent -> quick stop (EMCY) within 20 ms (bus time)',
+     'bridge_udp_500hz', ('drive_reaction_ms',), lambda v: v <= 20.0),
 ]
 
 

@@ -114,7 +114,7 @@ def test_bus_silence_quick_stops_and_is_reported():
             .successful
         silent_at = time.monotonic()
         assert arm.spin_until(lambda: 'bus silence' in (arm.bridge.bus.core.trip or ''), 10.0)
-        assert arm.bridge.bus.core.missed == 1000            # tripped at the 1000th cycle
+        assert 'for 1000 cycles' in arm.bridge.bus.core.trip  # tripped at the 1000th cycle
         # the drives hear no heartbeat: their own 0x6007 reaction quick-stops them
         assert arm.spin_until(lambda: drive_states(arm) == [S.QUICK_STOP_ACTIVE] * 4, 10.0)
         assert time.monotonic() - silent_at >= 2.5          # consumer time 3 s (CI timing)

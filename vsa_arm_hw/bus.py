@@ -47,23 +47,64 @@ def open_bus(interface: str, channel: str, bitrate: int = 1_000_000, port: int =
             options['port'] = port
     elif interface not in ('virtual', 'socketcan'):
         options['bitrate'] = bitrate
-    return can.Bus(**options)
+    bus = can.Bus(**options)
+    if interface == 'udp_multicast':
+        _enlarge_socket_buffers(bus)
+    return bus
+
+
+def _enlarge_socket_buffers(bus, size=8 << 20):
+    """Give a udp_multicast bus 8 MB socket buffers (python-can keeps the kernel's
+    default ~200 kB): every process on the group receives every frame, and one not
+    scheduled for 50 ms would otherwise fill the buffers and block every sender.
+    Best effort: the socket is python-can's internal attribute."""
+    import socket
+    sock = getattr(getattr(bus, '_multicast', None), '_socket', None)
+    if sock is None:
+        return
+    for force, plain in ((getattr(socket, 'SO_RCVBUFFORCE', None), socket.SO_RCVBUF),
+                         (getattr(socket, 'SO_SNDBUFFORCE', None), socket.SO_SNDBUF)):
+        for option in (force, plain):
+            if option is None:
+                continue
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, option, size)
+                break
+            except OSError:
+                continue
 
 
 class GatedNetwork(canopen.Network):
-    """A canopen Network that can go silent (simulated cable cut: nothing in or out)
-    and whose notifier wakes up often enough to stop quickly."""
+    """A canopen Network that never blocks long on a send, can go silent (a simulated
+    cable cut: nothing in or out), and whose notifier stops quickly.
+
+    Sends time out after ``send_timeout`` [s] (python-can raises CanTimeoutError):
+    a full transmit queue must cost the cycle a frame, not stall it. (On
+    udp_multicast a receiver that stops reading fills the sender's socket buffer:
+    measured here, blocking sends stalled the bridge's cycle for up to 170 ms.)
+    """
 
     NOTIFIER_CYCLE = 0.05
     NOTIFIER_SHUTDOWN_TIMEOUT = 2.0
 
-    def __init__(self, bus=None):
+    def __init__(self, bus=None, send_timeout=0.001):
         super().__init__(bus)
         self.silent = False
+        self.send_timeout = send_timeout
+        self.send_dropped = 0           # frames not sent within send_timeout
 
     def send_message(self, can_id, data, remote=False):
-        if not self.silent:
-            super().send_message(can_id, data, remote)
+        if self.silent:
+            return
+        if not self.bus:
+            raise RuntimeError('Not connected to CAN bus')
+        msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id, data=data,
+                          is_remote_frame=remote)
+        with self.send_lock:
+            try:
+                self.bus.send(msg, timeout=self.send_timeout)
+            except can.CanTimeoutError:
+                self.send_dropped += 1      # a full transmit queue: this frame is lost
 
     def notify(self, can_id, data, timestamp):
         if not self.silent:
