@@ -36,7 +36,7 @@ KEEP_SIM_S = 5.0
 
 
 def overrides(sim_time):
-    from vsa_arm_control.launch import suite
+    from vsa_arm_bringup.suite import suite
     ov = {'joint_sim': {'lockstep': True, 'publish_clock': True,
                         'initial.joint_positions': INITIAL_Q}}
     for spec in suite():
@@ -50,7 +50,7 @@ def run_ros(layout, seconds, sim_time, save):
     from harness import Children, Ros, machine_state, node_proc_argv, params_args, params_files
     from sensor_msgs.msg import JointState
     from vsa_arm_control.config import NAMESPACE
-    from vsa_arm_control.launch import suite
+    from vsa_arm_bringup.suite import suite
     from vsa_arm_control.wire import decode_joint_state
     files = params_files(overrides(sim_time))
     log_dir = tempfile.mkdtemp(prefix='vsa_lockstep_')
@@ -120,7 +120,7 @@ def direct(steps):
     from rclpy.signals import SignalHandlerOptions
     from harness import params_files
     from vsa_arm_control.config import NAMESPACE
-    from vsa_arm_control.launch import suite
+    from vsa_arm_bringup.suite import suite
     from dataclasses import replace
     ov = overrides(False)
     ov['joint_sim']['publish_clock'] = False

@@ -30,7 +30,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 BIN = os.path.dirname(sys.executable)
 MODULES = ['vsa_arm_control.decoupler_node', 'vsa_arm_control.motor_pid_node',
-           'vsa_arm_sim.joint_sim_node', 'vsa_arm_control.launch', 'vsa_arm_control.cli']
+           'vsa_arm_sim.joint_sim_node', 'vsa_arm_bringup.launch', 'vsa_arm_bringup.cli']
 PACKAGES = ['rclpy', 'numpy', 'scipy', 'scipy.optimize', 'numba', 'sensor_msgs.msg', 'yaml',
             'vsa_arm_control.model', 'vsa_arm_sim.integrator']
 LINE = re.compile(r'import time:\s+(\d+) \|\s+(\d+) \|(\s*)(\S+)')
@@ -84,7 +84,7 @@ def first_messages(reps):
     from harness import Ros, params_files
     from sensor_msgs.msg import JointState
     from vsa_arm_control.config import NAMESPACE
-    from vsa_arm_control.launch import suite
+    from vsa_arm_bringup.suite import suite
     from vsa_arm_control.model import JOINTS, MOTORS
     from vsa_arm_control.ros_common import joint_state
     files = params_files({})

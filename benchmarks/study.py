@@ -49,7 +49,7 @@ def study_argv(*args):
 def process_table(cfg, files, ros_args):
     """{label: argv} of the processes of one configuration."""
     from vsa_arm_control.config import NAMESPACE
-    from vsa_arm_control.launch import suite
+    from vsa_arm_bringup.suite import suite
     graph, layout, rate = cfg['graph'], cfg['layout'], cfg['rate']
     if graph == 'mirror':
         sim = ['mirror_sim']
@@ -78,7 +78,7 @@ def run_one(cfg):
     from harness import Children, Ros, machine_state, params_args, params_files, \
         period_stats, recorder
     from sensor_msgs.msg import JointState
-    from vsa_arm_control.launch import suite
+    from vsa_arm_bringup.suite import suite
     from vsa_arm_control.model import JOINTS
     from vsa_arm_control.ros_common import joint_state
 

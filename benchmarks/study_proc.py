@@ -23,7 +23,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from vsa_arm_control.config import NAMESPACE, find_params_file
-from vsa_arm_control.launch import suite
+from vsa_arm_bringup.suite import suite
 from vsa_arm_control.model import JOINTS, MOTORS
 from vsa_arm_control.pid import Gains, Pid, gains_with
 from vsa_arm_control.ros_common import PolledInputs, clock_ns, latest_value_qos, \

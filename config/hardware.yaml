@@ -72,6 +72,14 @@
                                     #   q'; q from tensions is noisy at low tension:
                                     #   dq = dF / (RJ F'), docs/hardware.md)
 
+# On the rig the damping loop is slower than in simulation: the joint velocity comes
+# through joint_velocity_filter_tau (30 ms: a pole at 33 rad/s) and the drives' CSP loop
+# (below: p 150, d 6 -> ~49 rad/s) or the PIDs over a 2 ms bus cycle. The decoupler bounds
+# the damping it injects by that bandwidth (docs/control.md).
+/vsa_arm/decoupler:
+  ros__parameters:
+    motor_bandwidth: 33.0           # rad/s
+
 # The simulated rig (vsa_arm_launch --hardware --simulated-drives): the same facts as above,
 # with encoders that start at arbitrary counts, so the bridge's zeroing is exercised.
 /vsa_arm/drive_sim:

@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from vsa_arm_control.config import find_params_file
-from vsa_arm_control.testing import RosHarness
+from vsa_arm_bringup.testing import RosHarness
 from vsa_arm_hw.launch_specs import hardware_suite
 
 HARDWARE_YAML = Path(__file__).resolve().parents[1] / 'config' / 'hardware.yaml'
@@ -55,7 +55,6 @@ class HardwareSuite(RosHarness):
         self.truth = self.watch.listen('drive_sim/joint_states', JointState, keep=200)
         self.stiffness_msgs = self.watch.listen('joint_stiffness', Float64MultiArray, keep=200)
         self.diagnostics = self.watch.listen('/diagnostics', DiagnosticArray, keep=50)
-        self._setpoint_pub = self.watch.publisher('joint_setpoint', JointState)
 
     def lifecycle_state(self):
         return self.bridge._state_machine.current_state[1]
@@ -64,13 +63,10 @@ class HardwareSuite(RosHarness):
         return self.spin_until(lambda: self.lifecycle_state() == 'active', timeout)
 
     def send_setpoint(self, **positions):
-        self.wait_for_subscribers(self._setpoint_pub)
-        self._setpoint_pub.publish(JointState(name=list(positions),
-                                              position=[float(v) for v in positions.values()]))
+        self.client.send_setpoint(**positions)
 
     def set_stiffness(self, **stiffness):
-        return self.set_parameters('/vsa_arm/decoupler',
-                                   {f'{j}.stiffness': float(k) for j, k in stiffness.items()})
+        return self.client.set_stiffness(**stiffness)
 
     @staticmethod
     def _q(msgs):

@@ -25,8 +25,7 @@ from vsa_arm_hw.launch_specs import hardware_suite
 
 
 def call(suite, srv_type, name, request, timeout=15.0):
-    client = suite._client(srv_type, name, timeout)
-    return suite._call(client, request, timeout)
+    return suite.client.call(srv_type, name, request, timeout)
 
 
 def change_state(suite, transition_id):

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 
 from hw_suite import CI_TIMING, HARDWARE_YAML
 from vsa_arm_control.config import find_params_file
-from vsa_arm_control.launch import overrides_file
+from vsa_arm_bringup.suite import overrides_file
 from vsa_arm_control.model import MOTORS
 from vsa_arm_hw.bus import open_bus
 from vsa_arm_hw.cia402 import State as S

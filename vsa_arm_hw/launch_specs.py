@@ -3,7 +3,7 @@
     from vsa_arm_hw.launch_specs import hardware_suite, HARDWARE_PARAMS_FILE
     specs = hardware_suite(simulated_drives=True, command_mode='effort')
 
-returns vsa_arm_control.launch.NodeSpec entries (name, module, class, parameter
+returns vsa_arm_bringup.suite.NodeSpec entries (name, module, class, parameter
 overrides) to start with the params files config/vsa_arm.yaml and then
 config/hardware.yaml (``find_params_file(HARDWARE_PARAMS_FILE)``):
 
@@ -23,7 +23,7 @@ suite, so ``tolerant_timing`` (default on) relaxes the watchdogs from the
 rig's 6 ms / 15 ms to 100 ms / 250 ms; off, the rig's values apply.
 """
 
-from vsa_arm_control.launch import NodeSpec, control_nodes
+from vsa_arm_bringup.suite import NodeSpec, control_nodes
 
 HARDWARE_PARAMS_FILE = 'hardware.yaml'
 BRIDGE = NodeSpec('hardware_bridge', 'vsa_arm_hw.hardware_bridge_node', 'HardwareBridgeNode')
