@@ -64,7 +64,7 @@ def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
         baseline = max(e for _, e, _ in samples)      # tracking error while moving, before
         changed_at = len(samples)
         assert arm.set_stiffness(shoulder=9.0)[0].successful          # mid-motion
-        assert arm.spin_until(record(lambda: arm.status[-1].data[2] == 9.0
+        assert arm.spin_until(record(lambda: abs(arm.status[-1].data[2] - 9.0) < 1e-6
                                      and abs(arm.positions()['shoulder'] - 0.8) < 0.01),
                               timeout=20.0)
         after = samples[changed_at:]
@@ -76,7 +76,7 @@ def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
         t_hi = next(t for t, _, k in after if k > 8.5)
         assert t_hi - t_lo >= 0.5 * 3.0 / rate_k
         assert arm.wait_until_at({'shoulder': 0.8}, stiffness=(9.0, 5.0), timeout=20.0)
-        assert arm.status[-1].data[n + 2] == 5.0
+        assert arm.status[-1].data[n + 2] == pytest.approx(5.0)
 
 
 def _children(pid):
