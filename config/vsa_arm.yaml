@@ -89,6 +89,7 @@
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
       velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
 
 /vsa_arm/shoulder_m2_pid:
   ros__parameters:
@@ -108,6 +109,7 @@
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
       velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
 
 /vsa_arm/elbow_m1_pid:
   ros__parameters:
@@ -127,6 +129,7 @@
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
       velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
 
 /vsa_arm/elbow_m2_pid:
   ros__parameters:
@@ -146,6 +149,7 @@
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
       velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
 
 /vsa_arm/joint_sim:
   ros__parameters:

@@ -19,7 +19,7 @@ from vsa_arm_control.pid import Gains, Pid, gains_errors, gains_with
 PLAIN = Gains(p=2.0, i=0.0, d=0.0, i_clamp_max=100.0, i_clamp_min=-100.0,
               u_clamp_max=100.0, u_clamp_min=-100.0, antiwindup_strategy='none',
               tracking_time_constant=0.0, derivative_filter_tau=0.0,
-              velocity_feedforward=0.0)
+              velocity_feedforward=0.0, proportional_error_limit=0.0)
 
 
 def pid_with(**changes):
@@ -35,6 +35,16 @@ def test_p_step(setpoint, measurement, expected):
     pid = pid_with()
     assert_allclose(pid.update(setpoint, measurement, 0.01), expected, rtol=1e-15)
     assert pid.terms.error == pytest.approx(setpoint - measurement)
+
+
+def test_the_p_term_error_is_clamped_so_large_errors_close_at_a_bounded_speed():
+    pid = pid_with(p=800.0, d=13.0, proportional_error_limit=0.05)
+    assert pid.update(1.0, 0.0, 1e-3, 0.0, 0.0) == pytest.approx(800.0 * 0.05)
+    assert pid.terms.error == 1.0                         # the error itself is reported
+    # at the clamp the P term balances the D term at p e_max / d = 3.08 rad/s
+    assert pid.update(1.0, 0.0, 1e-3, 0.0, 40.0 / 13.0) == pytest.approx(0.0)
+    assert pid_with(p=800.0, proportional_error_limit=0.05).update(0.01, 0.0, 1e-3) == \
+        pytest.approx(8.0)                                # inside it: plain P
 
 
 def test_pi_step_integrates_after_each_sample():

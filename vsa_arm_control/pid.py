@@ -3,7 +3,7 @@
 The control law, one sample of length dt [s] (k = this sample):
 
     e_k   = theta_d - theta                                  error [rad]
-    P_k   = p e_k                                            [N m]
+    P_k   = p clamp(e_k, -e_max, e_max)                      [N m]
     D_k   = -d v_k                                           [N m]
     F_k   = k_v theta_dot_d + tau_ff                         feed-forward [N m]: velocity, and
                                                              the setpoint's torque (motor_setpoint
@@ -12,6 +12,12 @@ The control law, one sample of length dt [s] (k = this sample):
     u_k   = clamp(u*_k, u_min, u_max)                        output, the motor torque [N m]
     I_k+1 = clamp(I_k + i e_k dt + AW_k, i_min, i_max)       integral term [N m]
 
+* The P term's error is clamped at e_max = proportional_error_limit: a large
+  error (the motor dragged away by its spring) is then closed at a speed of
+  about p e_max / d, which the torque limit can brake from, instead of a
+  saturated bang-bang that overshoots (with the spring and the link behind
+  it, such overshoots can sustain an oscillation). 0.05 rad at p / d = 62
+  1/s: about 3 rad/s; the planned motion comes as velocity feed-forward.
 * Derivative on measurement: v_k is the measured velocity when given, else
   the first-order filtered difference of theta (backward Euler, time
   constant tau):  v_k = v_k-1 + dt/(tau + dt) ((theta_k - theta_k-1)/dt - v_k-1).
@@ -72,6 +78,7 @@ class Gains:
     tracking_time_constant: float = 0.0   # s, back_calculation T_t; 0 = automatic
     derivative_filter_tau: float = 0.002  # s, filter on the differenced position
     velocity_feedforward: float = 13.0    # N m s/rad, k_v on theta_dot_d (= d)
+    proportional_error_limit: float = 0.05  # rad, the P term's error clamp; 0 = none
 
     def validate(self) -> None:
         """Raise ValueError with every reason these gains are unusable."""
@@ -127,6 +134,10 @@ def _gains_params():
         Param('velocity_feedforward', g.velocity_feedforward,
               'torque per setpoint velocity; = d makes the D term act on the velocity error',
               'N m s/rad', high=1.0e4, **nonneg),
+        Param('proportional_error_limit', g.proportional_error_limit,
+              'clamp of the error in the P term: a large error is closed at about p / d times '
+              'this (a velocity the torque limit can brake from), not with a bang-bang '
+              'overshoot; 0 = none', 'rad', high=100.0, **nonneg),
     ]
 
 
@@ -269,7 +280,8 @@ class Pid:
         self._last_measurement = measurement
 
         error = setpoint - measurement
-        p_term = g.p * error
+        limit = g.proportional_error_limit
+        p_term = g.p * (min(max(error, -limit), limit) if limit > 0.0 else error)
         i_term = self._i_term
         d_term = -g.d * velocity
         ff_term = g.velocity_feedforward * setpoint_velocity + feedforward
