@@ -182,3 +182,10 @@ def test_stiffness_the_path_needed_is_given_back_at_the_target():
     at_target = max(2.0, core.feasible_interval(0.0)[0])     # hanging: only the margins
     assert status[0].stiffness_effective == pytest.approx(at_target, abs=1e-3)
     assert at_target < 3.0
+
+
+def test_motor_targets_stay_bounded_whatever_the_measured_state():
+    core = started(q=(0.5, 0.0), theta=(1.0, 1.0, 1.0, 1.0))
+    for q, dq in (((40.0, -30.0), (100.0, -100.0)), ((-3.0, 3.0), (0.0, 0.0))):
+        targets, _, _ = core.update(0.01, q, dq)
+        assert all(abs(th) < 10.0 for th in targets.theta), targets.theta

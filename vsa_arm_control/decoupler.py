@@ -46,6 +46,7 @@ from .trajectory import Limits, Reference
 
 POLICIES = ('nearest', 'reject')
 RATE_DT_MIN = 1e-3   # s, shortest interval theta_dot_d is differenced over
+EQUILIBRIUM_MARGIN = 0.5   # rad, how far the commanded equilibrium may lie beyond a limit
 INTEGRAL_MARGIN = 4.0      # T_I >= INTEGRAL_MARGIN M / D (Routh bound: T_I > M / D)
 INTEGRAL_ERROR_BAND = 0.5  # rad, |q - q_r| beyond which the load integral waits
 INTEGRAL_RATE_BAND = 0.5   # rad/s, |q_dot - q_r'| at which the load integral stops
@@ -443,6 +444,11 @@ class Decoupler:
                 self.load_estimate[j] = min(max(self.load_estimate[j] + dt * rate, -limit),
                                             limit)
             tau_springs.append((k, tau_s))
+            # The equilibrium never leaves the joint range by more than the end stops
+            # could let the arm be pushed: the motor targets stay bounded whatever q does.
+            lim = p.limits
+            equilibrium = min(max(equilibrium, lim.lower[j] - EQUILIBRIUM_MARGIN),
+                              lim.upper[j] + EQUILIBRIUM_MARGIN)
             theta += decouple(p, equilibrium, k, 0.0)
             sigma_acc.append(acc_axes[2 + j] / (2.0 * s.a * rs * rj * rj))
             tension_least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
