@@ -13,6 +13,8 @@ from vsa_arm_control.decoupler_node import node_schema
 from vsa_arm_control.model import JOINTS, MODEL_SCHEMA
 from vsa_arm_control.motor_pid_node import SCHEMA as PID_SCHEMA
 from vsa_arm_control.pid import GAINS_SCHEMA
+from vsa_arm_hw.params import BRIDGE_SCHEMA
+from vsa_arm_sim.drive_sim_params import DRIVE_SIM_SCHEMA
 from vsa_arm_sim.sim_core import JOINT_SIM_SCHEMA
 
 DOC = Path(__file__).resolve().parents[1] / 'docs' / 'parameters.md'
@@ -29,6 +31,11 @@ as in ROS: a double parameter refuses `6`, write `6.0`.
 """
 
 
+def without_model(schema):
+    from vsa_arm_control.parameters import Schema
+    return Schema([p for p in schema if not p.name.startswith('model.')])
+
+
 def sections():
     model = MODEL_SCHEMA.prefixed('model.')
     decoupler = [p for p in node_schema(JOINTS) if not p.name.startswith('model.')]
@@ -38,6 +45,10 @@ def sections():
     yield ('motor_pid', 'One per motor (`shoulder_m1_pid`, ...).',
            PID_SCHEMA + GAINS_SCHEMA.prefixed('gains.'))
     yield ('joint_sim', 'The simulated arm.', JOINT_SIM_SCHEMA)
+    yield ('hardware_bridge', 'The CANopen bridge to the drives (docs/hardware.md); '
+           '`config/hardware.yaml` sets the rig\'s values.', without_model(BRIDGE_SCHEMA))
+    yield ('drive_sim', 'The simulated CiA 402 drives on the plant.',
+           without_model(DRIVE_SIM_SCHEMA))
     yield ('model (every node)', 'The arm model, read-only, declared by every node under '
            '`model.` from the `/**` section of the params file; values not in the paper are '
            'marked ASSUMPTION there.', model)
