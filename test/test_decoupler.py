@@ -17,7 +17,8 @@ import pytest
 
 from vsa_arm_control import model
 from vsa_arm_control.decoupler import CONFIG_SCHEMA, FLAG_HOLDING, FLAG_STIFFNESS_ADJUSTED, \
-    Decoupler, DecouplerConfig, damping_limit
+    Decoupler, DecouplerConfig
+from vsa_arm_control.impedance import damping_limit
 from vsa_arm_control.equilibrium import decouple, min_stretch, stiffness_of_motors, \
     taut_stiffness_min
 from vsa_arm_control.model import ArmParams

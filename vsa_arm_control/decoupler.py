@@ -34,11 +34,12 @@ Setpoints outside the joint limits (model.limits) are refused; with
 """
 
 from dataclasses import dataclass, field, fields, replace
-import math
 from typing import NamedTuple
 
 from .equilibrium import decouple, feasible_stiffness, half_stretch, max_tension, \
-    min_stretch, nearest_feasible, stiffness_of_motors, taut_window, tension_window
+    min_stretch, nearest_feasible, stiffness_of_motors
+from .impedance import bounded_damping, equilibrium_acceleration_max, \
+    injected_damping, load_integral_rate, motor_feedforward, spring_command
 from .model import ArmParams, gravity_torques, inverse_dynamics, mass_matrix, spring_force, \
     spring_stretch
 from .parameters import Param, Schema
@@ -47,10 +48,6 @@ from .trajectory import Limits, Reference
 POLICIES = ('nearest', 'reject')
 RATE_DT_MIN = 1e-3   # s, shortest interval theta_dot_d is differenced over
 EQUILIBRIUM_MARGIN = 0.5   # rad, how far the commanded equilibrium may lie beyond a limit
-INTEGRAL_MARGIN = 4.0      # T_I >= INTEGRAL_MARGIN M / D (Routh bound: T_I > M / D)
-INTEGRAL_ERROR_BAND = 0.5  # rad, |q - q_r| beyond which the load integral waits
-INTEGRAL_RATE_BAND = 0.5   # rad/s, |q_dot - q_r'| at which the load integral stops
-INTEGRAL_SHIFT_RATE = 0.5  # rad/s, fastest equilibrium shift the load integral makes
 
 # Bits of the per-joint flags field on decoupler/status.
 FLAG_STIFFNESS_ADJUSTED = 1   # requested K was outside the feasible interval
@@ -145,17 +142,6 @@ class DecouplerConfig:
             'stiffness_jerk')))
         plain = {f.name: v[f.name] for f in fields(cls) if f.name != 'limits'}
         return cls(limits=limits, **plain)
-
-
-def damping_limit(frequency_ratio: float) -> float:
-    """Largest damping ratio the injection may aim for at omega_l / omega_m.
-
-    The injected damping passes through the motor loops; the linear analysis
-    of the cascade (docs/control.md) gives the ratio that damps the slowest
-    pole best: ~0.8 for a link mode far below the motor loop, falling about
-    linearly to ~0.3 at half its bandwidth. Never below 0.1.
-    """
-    return max(0.8 - 1.1 * frequency_ratio, 0.1)
 
 
 class MotorTargets(NamedTuple):
@@ -367,93 +353,42 @@ class Decoupler:
         timed_out = self._check_timeout(t)
         self._give_back_path_stiffness(t)
         (q_r, dq_r, ddq_r), (k_r, _) = self.reference.sample(t)
-        _, _, acc_axes = self.reference.sample_axes(t)
+        k_acc = self.reference.sample_axes(t)[2][2:]
         tau_ff = self.load_torque(t, q_r, dq_r, dt)
         m = mass_matrix(p, q[1])
-        act, s = p.actuator, p.spring
-        rs, rj = act.motor_pulley_radius, act.joint_pulley_radius
+        s, rs, rj = p.spring, p.actuator.motor_pulley_radius, p.actuator.joint_pulley_radius
         dl_min = min_stretch(p, cfg.min_tension)
         dl_max = spring_stretch(s, max_tension(p, cfg.motor_torque_reserve))
-        links = (p.upper_arm, p.forearm)
-        # Equilibrium acceleration the motors' torque reserve gives: theta'' = reserve / J,
-        # and the equilibrium moves by Rs / RJ of the motor angle.
-        phi_acc_max = cfg.motor_torque_reserve * act.motor_torque_limit / act.motor_inertia \
-            * rs / rj
-        theta, sigma_acc, status = [], [], []
-        tau_springs = []
+        phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve)
+        lim, passive = p.limits, (p.upper_arm.damping, p.forearm.damping)
+        theta, status, springs = [], [], []
         for j in range(2):
             load = tau_ff[j] + self.load_estimate[j]
-            interval = self._intervals[j] = self.feasible_interval(load)
-            # The reference plans K for the modelled load; what the present load needs
-            # beyond it is added at no more than the stiffness rate limit.
-            raise_to = max(nearest_feasible(k_r[j], interval) - k_r[j], 0.0)
-            # ... and given back slowly (stiffness_relax_rate), so a periodic motion that
-            # needs it for part of its cycle does not pump K up and down.
-            up, down = cfg.limits.stiffness_rate[j] * dt, cfg.stiffness_relax_rate * dt
-            self._stiffness_raise[j] += min(max(raise_to - self._stiffness_raise[j], -down), up)
-            k = min(k_r[j] + self._stiffness_raise[j], p.stiffness_max)
-            flags = (FLAG_STIFFNESS_ADJUSTED if abs(k - self.stiffness_requested[j]) > 1e-9
-                     else 0) | \
-                (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
-                (FLAG_HOLDING if self.holding else 0)
+            k, interval = self._stiffness(j, k_r[j], load, dt)
             m_jj = float(m[j][j])
-            zeta = min(cfg.damping_ratio,
-                       damping_limit(math.sqrt(k / m_jj) / cfg.motor_bandwidth))
-            d_inj = max(2.0 * zeta * math.sqrt(k * m_jj) - links[j].damping, 0.0)
-            # The commanded torque keeps both tendons taut at the commanded equilibrium ...
-            # Bounded damping: the gain falls as the oscillation's velocity amplitude
-            # (from its energy: phase-free, so the command stays sinusoidal) exceeds
-            # what the motors can follow at the link's frequency, tau_d <= M_jj phi''_max.
             e, de = q[j] - q_r[j], dq[j] - dq_r[j]
-            envelope = math.sqrt(de * de + k / m_jj * e * e)
-            tau_d_max = m_jj * phi_acc_max
-            d_eff = d_inj if d_inj * envelope <= tau_d_max else tau_d_max / envelope
-            commanded = load - d_eff * de
-            w_taut = max(taut_window(p, k, dl_min), 0.0)
-            tau_c = min(max(commanded, -w_taut), w_taut)
-            # ... and the whole spring torque, deflection included, stays below the
-            # tension the motors hold: beyond it the equilibrium yields to the link.
-            w_hold = max(tension_window(p, k, dl_max), 0.0)
-            total = k * (q_r[j] - q[j]) + tau_c
-            saturated = tau_c != commanded or abs(total) > w_hold
-            if abs(total) > w_hold:
-                tau_s = math.copysign(w_hold, total)
-                equilibrium = q[j] + tau_s / k
-            else:
-                tau_s = total
-                equilibrium = q_r[j] + tau_c / k
-            if saturated:
-                flags |= FLAG_SATURATED
-            # The load integral learns a load, not a swing: it runs at full rate while the
-            # link follows the reference, fades out as |q_dot - q_r'| reaches
-            # INTEGRAL_RATE_BAND, and never moves the equilibrium faster than
-            # INTEGRAL_SHIFT_RATE (the motors follow it without saturating).
-            # Nor does it learn a push: beyond INTEGRAL_ERROR_BAND from the reference, or
-            # outside the joint limits (held by an end stop or an obstacle), it waits.
-            lim = p.limits
-            inside = lim.lower[j] <= q[j] <= lim.upper[j] and abs(e) <= INTEGRAL_ERROR_BAND
-            weight = max(0.0, 1.0 - abs(de) / INTEGRAL_RATE_BAND) if inside else 0.0
-            if cfg.load_integral_time > 0.0 and weight > 0.0:
-                # T_I >= 4 M / D_total keeps the integral well inside the Routh bound
-                # M / D of the loop M s^3 + D s^2 + K s + K / T_I.
-                t_i = max(cfg.load_integral_time,
-                          INTEGRAL_MARGIN * m_jj / (links[j].damping + d_eff))
-                rate = weight * k * (q_r[j] - q[j]) / t_i
-                rate = min(max(rate, -INTEGRAL_SHIFT_RATE * k), INTEGRAL_SHIFT_RATE * k)
-                limit = cfg.load_integral_limit
-                self.load_estimate[j] = min(max(self.load_estimate[j] + dt * rate, -limit),
-                                            limit)
-            tau_springs.append((k, tau_s))
+            d_inj = injected_damping(k, m_jj, passive[j], cfg.damping_ratio,
+                                     cfg.motor_bandwidth)
+            d_eff = bounded_damping(d_inj, k, m_jj, e, de, phi_acc_max)
+            tau_s, phi_d, saturated = spring_command(p, k, q[j], q_r[j], load - d_eff * de,
+                                                     dl_min, dl_max)
+            inside = lim.lower[j] <= q[j] <= lim.upper[j]
+            rate = load_integral_rate(k, e, de, inside, m_jj, passive[j] + d_eff,
+                                      cfg.load_integral_time)
+            bound = cfg.load_integral_limit
+            self.load_estimate[j] = min(max(self.load_estimate[j] + dt * rate, -bound), bound)
             # The equilibrium never leaves the joint range by more than the end stops
             # could let the arm be pushed: the motor targets stay bounded whatever q does.
-            lim = p.limits
-            equilibrium = min(max(equilibrium, lim.lower[j] - EQUILIBRIUM_MARGIN),
-                              lim.upper[j] + EQUILIBRIUM_MARGIN)
-            theta += decouple(p, equilibrium, k, 0.0)
-            sigma_acc.append(acc_axes[2 + j] / (2.0 * s.a * rs * rj * rj))
-            tension_least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
+            phi_d = min(max(phi_d, lim.lower[j] - EQUILIBRIUM_MARGIN),
+                        lim.upper[j] + EQUILIBRIUM_MARGIN)
+            theta += decouple(p, phi_d, k, 0.0)
+            springs.append((k, tau_s, k_acc[j] / (2.0 * s.a * rs * rj * rj)))
+            flags = (FLAG_STIFFNESS_ADJUSTED if abs(k - self.stiffness_requested[j]) > 1e-9
+                     else 0) | (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
+                (FLAG_HOLDING if self.holding else 0) | (FLAG_SATURATED if saturated else 0)
+            least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
             status.append(JointStatus(q_r[j], self.stiffness_requested[j], k, interval[0],
-                                      interval[1], flags, tension_least - cfg.min_tension,
+                                      interval[1], flags, least - cfg.min_tension,
                                       self.load_estimate[j]))
         # theta_dot_d: differenced over at least RATE_DT_MIN (an update right after
         # another must not turn a small change into a huge velocity feed-forward).
@@ -464,12 +399,19 @@ class Decoupler:
             theta_rate = tuple((a - b) / h for a, b in zip(theta, self._theta_prev))
         self._theta_prev, self._t_prev = tuple(theta), t
         effort = []
-        for j, (k, tau_s) in enumerate(tau_springs):
-            half, arm = half_stretch(p, k), rj * tau_s / k
-            diff_acc = (rj / rs) * ddq_r[j]
-            for sign, i in ((1.0, 2 * j), (-1.0, 2 * j + 1)):
-                stretch = half + sign * arm
-                acc = 0.5 * sigma_acc[j] + sign * diff_acc
-                effort.append(rs * spring_force(s, stretch) + act.motor_inertia * acc
-                              + act.motor_damping * theta_rate[i])
+        for j, (k, tau_s, sigma_acc) in enumerate(springs):
+            effort += motor_feedforward(p, k, tau_s, sigma_acc, ddq_r[j],
+                                        theta_rate[2 * j:2 * j + 2])
         return MotorTargets(tuple(theta), theta_rate, tuple(effort)), tuple(status), timed_out
+
+    def _stiffness(self, j, k_r, load, dt):
+        """(K used, feasible interval) for joint j: the reference's K, plus what the present
+        load needs beyond it, added at the stiffness rate limit and given back at
+        stiffness_relax_rate (a periodic motion that needs it for part of its cycle does
+        not pump K up and down)."""
+        cfg = self.config
+        interval = self._intervals[j] = self.feasible_interval(load)
+        raise_to = max(nearest_feasible(k_r, interval) - k_r, 0.0)
+        up, down = cfg.limits.stiffness_rate[j] * dt, cfg.stiffness_relax_rate * dt
+        self._stiffness_raise[j] += min(max(raise_to - self._stiffness_raise[j], -down), up)
+        return min(k_r + self._stiffness_raise[j], self.params.stiffness_max), interval
