@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'decoupler = vsa_arm_control.decoupler_node:main',
             'motor_pid = vsa_arm_control.motor_pid_node:main',
+            'estimator = vsa_arm_control.estimator_node:main',
             'joint_sim = vsa_arm_sim.joint_sim_node:main',
             'hardware_bridge = vsa_arm_hw.hardware_bridge_node:main',
             'drive_sim = vsa_arm_sim.drive_sim_node:main',

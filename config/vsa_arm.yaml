@@ -70,6 +70,19 @@
       stiffness: 5.0                # N m/rad
     elbow:
       stiffness: 5.0                # N m/rad
+    collision:                      # collision reflex on the external torque estimate (docs/faults.md)
+      reaction: soften              # soften | hold | halt | none (report only)
+      threshold: [1.0, 0.5]         # N m (shoulder, elbow)
+      debounce: 0.004               # s above the threshold before it counts
+      release_time: 0.5             # s below half the threshold -> re-armed (0: decoupler/rearm only)
+      observer_gain: 100.0          # 1/s, momentum observer: time constant 10 ms
+
+/vsa_arm/estimator:
+  ros__parameters:
+    update_rate: 250.0              # Hz
+    external_torque:
+      source: tensions              # tensions | joint_states (tau_E for the momentum observer)
+      gain: 50.0                    # 1/s, momentum observer: time constant 20 ms
 
 /vsa_arm/shoulder_m1_pid:
   ros__parameters:

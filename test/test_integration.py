@@ -17,6 +17,7 @@ import time
 
 import pytest
 
+from vsa_arm_bringup.suite import suite
 from vsa_arm_bringup.testing import RosHarness, SuiteHarness
 from vsa_arm_control.decoupler_node import STATUS_FIELDS
 
@@ -114,7 +115,7 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
             arm = ros.client                   # an ArmClient on the harness' executor
             arm.wait_until_ready(timeout=60.0)   # bounds a failure only
             children = _children(launcher.pid)
-            assert len(children) == 6
+            assert len(children) == len(suite())
             result = arm.set_stiffness(shoulder=7.0, elbow=3.5)
             assert all(r.successful for r in result), [r.reason for r in result]
             arm.send_setpoint(shoulder=0.7, elbow=-0.3)

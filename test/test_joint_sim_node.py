@@ -5,7 +5,9 @@ joint_stiffness, spring_tension (and /clock), stamped exactly 1/step_rate
 apart; in lockstep, constant motor torques, an external torque and a payload
 reproduce the offline plant run to rounding, and joint_sim/status reports the
 payload; commands merge by motor name, saturate, and time out to zero torque
-after motor_command_timeout; external_torque deflects the joint; bad input
+after motor_command_timeout; a command must answer one of the plant's recent
+motor states (its stamp), else it is refused and counted per motor with a
+warning naming the motor; external_torque deflects the joint; bad input
 (non-finite, out of range, wrong names or lengths) and malformed bytes on
 every subscription are refused with a warning naming the topic while the
 last good input stays and the node keeps stepping; a diverging plant stops,
@@ -62,10 +64,18 @@ def listen_all(probe):
     return {t: probe.listen(t, m, depth=1000) for t, m in topics.items()}
 
 
+def latest_state_stamp(probe, ros):
+    """The stamp of the newest motor_states (probe listening): a command must answer a
+    recent state of the plant (command authority)."""
+    assert ros.spin_until(lambda: probe.latest('motor_states'), 10.0)
+    return probe.latest('motor_states').header.stamp
+
+
 def command(probe, ros, values):
     pub = probe.publisher('motor_command', JointState)
     ros.wait_for_subscribers(pub)
-    pub.publish(joint_state(list(values), effort=list(values.values())))
+    pub.publish(joint_state(list(values), effort=list(values.values()),
+                            stamp=latest_state_stamp(probe, ros)))
 
 
 def test_publishes_every_output_every_step(ros):
@@ -110,7 +120,7 @@ def test_lockstep_matches_offline_plant(ros):
             return
         answered.add(stamp)
         for m, pub in pubs.items():
-            pub.publish(joint_state([m], effort=[torques[m]]))
+            pub.publish(joint_state([m], effort=[torques[m]], stamp=msg.header.stamp))
 
     for pub in pubs.values():       # matched before the first answer, or it is lost
         ros.wait_for_subscribers(pub)
@@ -175,7 +185,8 @@ def test_bad_input_is_refused_and_last_good_stays(ros):
     listen_all(probe)
     pub = probe.publisher('motor_command', JointState)
     ros.wait_for_subscribers(pub)
-    pub.publish(joint_state(['shoulder_m1'], effort=[1.0]))
+    stamp = latest_state_stamp(probe, ros)
+    pub.publish(joint_state(['shoulder_m1'], effort=[1.0], stamp=stamp))
     bad = [joint_state(['shoulder_m1'], effort=[math.nan]),
            joint_state(['shoulder_m1'], effort=[1e308]),
            joint_state(['shoulder_m1'], effort=[2.0, 3.0]),
@@ -191,7 +202,8 @@ def test_bad_input_is_refused_and_last_good_stays(ros):
         ext.publish(float_array(msg))
     for msg in ([1.0], [-0.1, 0.0], [0.0, 1e308], [math.nan, 0.0]):
         payload.publish(float_array(msg))
-    pub.publish(joint_state(['elbow_m2'], effort=[0.5]))   # in order after the bad ones
+    pub.publish(joint_state(['elbow_m2'], effort=[0.5],      # in order after the bad ones
+                            stamp=latest_state_stamp(probe, ros)))
     assert ros.spin_until(lambda: probe.latest('motor_states')
                           and list(probe.latest('motor_states').effort) == [1.0, 0.0, 0.0, 0.5],
                           10.0)
@@ -222,7 +234,8 @@ def test_malformed_bytes_on_every_input_are_dropped_and_the_node_steps_on(ros, l
     assert ros.spin_until(lambda: all(warned(t) for t in pubs), 10.0), \
         [m.msg for m in logs]
     if lockstep:      # a full set of commands after the malformed one: one step
-        pubs['motor_command'].publish(joint_state(list(MOTORS), effort=[0.1] * 4))
+        pubs['motor_command'].publish(joint_state(list(MOTORS), effort=[0.1] * 4,
+                                                  stamp=latest_state_stamp(probe, ros)))
         assert ros.spin_until(lambda: got['joint_states']
                               and stamp_ns(got['joint_states'][-1]) == 1_000_000, 10.0)
     else:
@@ -358,3 +371,26 @@ def test_installed_params_file_section_is_the_schema_defaults():
 def test_node_name(ros, name):
     node = start(ros)
     assert node.get_name() == name and node.get_namespace() == '/vsa_arm'
+
+
+def test_a_command_answering_no_recent_state_is_refused_and_counted(ros):
+    """Command authority: unstamped, old or invented stamps are refused, per motor."""
+    node = start(ros, motor_command_timeout=30.0)
+    probe = ros.probe()
+    logs = rosout(probe)
+    listen_all(probe)
+    pub = probe.publisher('motor_command', JointState)
+    ros.wait_for_subscribers(pub)
+    pub.publish(joint_state(['shoulder_m2'], effort=[1.0]))               # unstamped
+    stamp = latest_state_stamp(probe, ros)
+    pub.publish(joint_state(['shoulder_m2'], effort=[1.0],
+                            stamp=stamp.__class__(sec=stamp.sec + 100)))   # invented
+    assert ros.spin_until(lambda: node.core.authority.refused['shoulder_m2'] == 2, 10.0)
+    assert ros.spin_until(lambda: any('motor_command rejected' in m.msg and 'shoulder_m2' in m.msg
+                                      and 'answers none' in m.msg for m in logs), 10.0)
+    assert node.rejections.counts['motor_command'] == 2
+    assert list(probe.latest('motor_states').effort) == [0.0] * 4           # none applied
+    pub.publish(joint_state(['shoulder_m2'], effort=[1.0], stamp=latest_state_stamp(probe, ros)))
+    assert ros.spin_until(lambda: list(probe.latest('motor_states').effort)[1] == 1.0, 10.0)
+    assert node.core.authority.refused == {'shoulder_m1': 0, 'shoulder_m2': 2, 'elbow_m1': 0,
+                                           'elbow_m2': 0}

@@ -139,7 +139,7 @@ def test_a_launcher_in_another_namespace_starts(launched):
                             '--namespace', '/other_arm', '--single-process', '--duration', '1'],
                            env=env, capture_output=True, text=True, timeout=WAIT)
     assert other.returncode == 0, other.stderr[-2000:]
-    assert '6 nodes in /other_arm (one process)' in other.stderr
+    assert f'{len(suite())} nodes in /other_arm (one process)' in other.stderr
 
 
 def test_a_launcher_next_to_nodes_of_a_suite_names_them(ros):
@@ -153,7 +153,7 @@ def test_a_launcher_next_to_nodes_of_a_suite_names_them(ros):
         proc.kill()
     assert proc.returncode == 1
     assert 'nodes of it are up: /vsa_arm/decoupler' in err
-    assert '6 nodes in' not in err                 # it never started its own
+    assert f'{len(suite())} nodes in' not in err    # it never started its own
 
 
 def test_the_stall_hook_restarts_or_stops_by_policy(capsys):

@@ -10,6 +10,7 @@ from pathlib import Path
 import sys
 
 from vsa_arm_control.decoupler_node import node_schema
+from vsa_arm_control.estimator import ESTIMATOR_SCHEMA
 from vsa_arm_control.model import JOINTS, MODEL_SCHEMA
 from vsa_arm_control.motor_pid_node import SCHEMA as PID_SCHEMA
 from vsa_arm_control.pid import GAINS_SCHEMA
@@ -44,6 +45,8 @@ def sections():
            Schema(decoupler))
     yield ('motor_pid', 'One per motor (`shoulder_m1_pid`, ...).',
            PID_SCHEMA + GAINS_SCHEMA.prefixed('gains.'))
+    yield ('estimator', 'Stiffness, spring torque and external torque from the measurements '
+           '(`estimated/*`).', without_model(ESTIMATOR_SCHEMA))
     yield ('joint_sim', 'The simulated arm.', JOINT_SIM_SCHEMA)
     yield ('hardware_bridge', 'The CANopen bridge to the drives (docs/hardware.md); '
            '`config/hardware.yaml` sets the rig\'s values.', without_model(BRIDGE_SCHEMA))

@@ -39,10 +39,11 @@ class NodeSpec:
 
 
 def control_nodes():
-    """The hardware-independent part: decoupler and one PID per motor."""
+    """The hardware-independent part: decoupler, one PID per motor, the estimator."""
     return [NodeSpec('decoupler', 'vsa_arm_control.decoupler_node', 'DecouplerNode')] + [
         NodeSpec(f'{m}_pid', 'vsa_arm_control.motor_pid_node', 'MotorPidNode', {'motor': m})
-        for m in MOTORS]
+        for m in MOTORS] + [
+        NodeSpec('estimator', 'vsa_arm_control.estimator_node', 'EstimatorNode')]
 
 
 def plant_nodes():

@@ -24,13 +24,30 @@ Reaction, from the event until the monitor re-arms (``reaction``, and
 
 Times only move forward; a time earlier than the last one (a restarted
 clock) restarts the debounce and release timers.
+
+``CollisionReflex`` is what the decoupler runs (vsa_arm_control.decoupler):
+the momentum observer on each new measured sample (q, q', tau_E) feeding
+the monitor, and the reaction in the terms of the decoupler's law: the
+stiffness to use per joint (soften; after a soften ends the stiffness comes
+back at the stiffness rate limit, never in a jump), whether to freeze the
+reference (hold, halt), whether setpoints are refused (halt: until re-armed
+on request; a halt never re-arms by itself).
 """
 
 from collections import namedtuple
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 
+from .estimation import MomentumObserver
 from .model import JOINTS
+
+MAX_SAMPLE_GAP_S = 0.1     # s: a longer gap between samples restarts the observer
+# s: the longest interval one observer step integrates over. The simulator stamps its states
+# with the wall clock but advances a fixed step per state: when a starved machine delays a
+# step, the stamps claim more time than the plant moved, and integrating the model torques
+# over the claimed time would read as an external torque (K_O x torque x excess). Clipped,
+# a delayed sample costs at most K_O x torque x (MAX_STEP_S - step).
+MAX_STEP_S = 0.005
 
 REACTIONS = ('none', 'soften', 'hold', 'halt')
 ARMED, COLLIDED = 'armed', 'collided'
@@ -60,9 +77,10 @@ class CollisionConfig:
 
     threshold: tuple = (1.0, 0.5)      # N m, |tau_ext| above this is a collision
     release_threshold: tuple = None    # N m, "released" below this; None = half the threshold
-    debounce: float = 0.005            # s the torque must stay above the threshold
+    debounce: float = 0.004            # s the torque must stay above the threshold
     release_time: float = 0.5          # s below release_threshold to re-arm; 0 = on request only
     reaction: str = 'soften'           # one of REACTIONS
+    observer_gain: float = 100.0       # 1/s, K_O of CollisionReflex's momentum observer
 
     def release(self) -> tuple:
         """The release thresholds [N m] (the default: half of each threshold)."""
@@ -90,6 +108,9 @@ class CollisionConfig:
             v = getattr(self, name)
             if not (_real(v) and math.isfinite(v) and v >= 0.0):
                 errors.append(f'{name}: must be a finite time >= 0 s, got {v!r}')
+        if not (_real(self.observer_gain) and math.isfinite(self.observer_gain)
+                and self.observer_gain > 0.0):
+            errors.append(f'observer_gain: must be finite and > 0 1/s, got {self.observer_gain!r}')
         if self.reaction not in REACTIONS:
             errors.append(f'reaction: must be one of {", ".join(REACTIONS)}; '
                           f'got {self.reaction!r}')
@@ -198,3 +219,97 @@ class CollisionMonitor:
         elif kind == 'hold':
             q = self.reaction.hold_position
         return q, k, kind == 'halt'
+
+
+class CollisionReflex:
+    """Momentum observer + CollisionMonitor + the reaction, for the decoupler (module doc).
+
+    ``events``: ('collision', CollisionEvent) and ('rearmed', how, t) since the
+    caller last drained it.
+    """
+
+    def __init__(self, params, config: CollisionConfig = CollisionConfig(), joints=JOINTS):
+        monitored = replace(config, release_time=0.0) if config.reaction == 'halt' else config
+        self.monitor = CollisionMonitor(monitored, joints)
+        self.config = config
+        self.observer = MomentumObserver(params, config.observer_gain)
+        self.external_torque = (0.0,) * len(self.monitor.joints)   # the observer's r [N m]
+        self.events = []
+        self._stamp = None
+        self._cap = None          # per joint: K [N m/rad] coming back after a soften
+        self._soft = None         # the K of the last softened update
+
+    @property
+    def in_force(self) -> str:
+        """The reaction in force: 'none' while armed."""
+        return self.monitor.reaction.kind
+
+    @property
+    def collided(self) -> bool:
+        """A collision was detected and the monitor has not re-armed."""
+        return self.monitor.state == COLLIDED
+
+    @property
+    def halted(self) -> bool:
+        return self.in_force == 'halt'
+
+    def update(self, stamp: float, q, dq, spring_torque):
+        """A measured sample at ``stamp`` [s]: q [rad], q' [rad/s], tau_E [N m].
+
+        A repeated stamp is the same sample (ignored); a gap longer than
+        MAX_SAMPLE_GAP_S or a stamp going back restarts the observer. Returns
+        the CollisionEvent detected at this sample, or None. The observer integrates
+        over at most MAX_STEP_S per sample.
+        """
+        last = self._stamp
+        if last is not None and stamp == last:
+            return None
+        self._stamp = stamp
+        if last is None or not 0.0 < stamp - last <= MAX_SAMPLE_GAP_S:
+            self.observer.reset()
+            dt = 0.0
+        else:
+            dt = min(stamp - last, MAX_STEP_S)
+        self.external_torque = self.observer.update(q, dq, spring_torque, dt)
+        was = self.monitor.state
+        event = self.monitor.update(stamp, self.external_torque, q)
+        if event is not None:
+            self.events.append(('collision', event))
+        elif was == COLLIDED and self.monitor.state == ARMED:
+            self._ended(f'released: |tau_ext| below the release threshold for '
+                        f'{self.config.release_time:g} s', stamp)
+        return event
+
+    def rearm(self, t: float) -> str:
+        """Re-arm on request; returns what ended (for the log and the service)."""
+        kind = self.in_force
+        if self.monitor.state == ARMED:
+            return 'already armed'
+        self.monitor.rearm()
+        self._ended('on request', t)
+        return f're-armed (the {kind} reaction ended)'
+
+    def _ended(self, how, t):
+        if self._soft is not None:          # give the stiffness back at the rate limit
+            self._cap, self._soft = list(self._soft), None
+        self.events.append(('rearmed', how, t))
+
+    def stiffness(self, joint: int, k: float, k_soft: float, rate: float, dt: float) -> float:
+        """The K [N m/rad] joint ``joint`` uses: ``k`` normally, ``k_soft`` (the softest
+        feasible) while a soften is in force, then at most the soft K plus ``rate``
+        [N m/rad/s] times the time since it ended."""
+        if self.in_force == 'soften':
+            if self._soft is None:
+                self._soft = [math.inf] * len(self.monitor.joints)
+            self._soft[joint] = k_soft
+            self._cap = None
+            return k_soft
+        if self._cap is None:
+            return k
+        self._cap[joint] += rate * dt
+        if self._cap[joint] >= k:
+            self._cap[joint] = math.inf
+            if all(c == math.inf for c in self._cap):
+                self._cap = None
+            return k
+        return self._cap[joint]

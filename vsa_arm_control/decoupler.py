@@ -31,21 +31,28 @@ Per update, at time t [s], with the measured joint angles q and rates q_dot:
 
 Setpoints outside the joint limits (model.limits) are refused; with
 ``setpoint_timeout`` > 0 the reference holds where it is when setpoints stop.
+
+Collision reflex: given the measured spring torque tau_E, each update feeds
+a momentum observer and a collision monitor (collision.CollisionReflex,
+``config.collision``); on detection the reaction applies at once: soften
+(step 3 uses the lower end of the feasible interval), hold (the reference
+freezes at the measured q), halt (hold, and setpoints are refused until
+``rearm``), none (report only). Events go to ``collision.events``.
 """
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import replace
 from typing import NamedTuple
 
+from .collision import CollisionReflex
+from .decoupler_config import CONFIG_SCHEMA, INPUT_RANGES, POLICIES, DecouplerConfig  # noqa: F401
 from .equilibrium import decouple, feasible_stiffness, half_stretch, max_tension, \
     min_stretch, nearest_feasible, stiffness_of_motors
 from .impedance import bounded_damping, equilibrium_acceleration_max, \
     injected_damping, load_integral_rate, motor_feedforward, spring_command
 from .model import ArmParams, gravity_torques, inverse_dynamics, mass_matrix, spring_force, \
     spring_stretch
-from .parameters import Param, Schema
-from .trajectory import Limits, Reference
+from .trajectory import Reference
 
-POLICIES = ('nearest', 'reject')
 RATE_DT_MIN = 1e-3   # s, shortest interval theta_dot_d is differenced over
 EQUILIBRIUM_MARGIN = 0.5   # rad, how far the commanded equilibrium may lie beyond a limit
 
@@ -54,95 +61,9 @@ FLAG_STIFFNESS_ADJUSTED = 1   # requested K was outside the feasible interval
 FLAG_INFEASIBLE = 2           # no K keeps both tendons taut under this load
 FLAG_HOLDING = 4              # setpoint timeout: holding the commanded position
 FLAG_SATURATED = 8            # the spring torque demand hit the taut window
+FLAG_COLLISION = 16           # a collision was detected, not re-armed yet
 STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
                  'stiffness_min', 'stiffness_max', 'flags', 'tension_margin', 'load_estimate')
-
-_LIMITS = Limits()
-CONFIG_SCHEMA = Schema([
-    Param('gravity_compensation', True, 'feed the 2-link gravity torque forward (eq. 15 load)'),
-    Param('inertia_feedforward', True,
-          'feed the reference acceleration forward through M(q) and the Coriolis terms'),
-    Param('stiffness_policy', 'nearest',
-          'a K_d the present load makes infeasible: nearest (moved into the feasible '
-          'interval, reported) or reject (the parameter set is refused)', choices=POLICIES),
-    Param('damping_ratio', 0.7, 'joint damping ratio the impedance law aims for', low=0.0,
-          high=1.5),
-    Param('motor_bandwidth', 110.0, 'bandwidth of the motor position loops the damping '
-          'injection acts through (bounds the damping of a link mode near it)', 'rad/s',
-          low=1.0, high=5000.0),
-    Param('load_integral_time', 0.25, 'integral time T_I of the load estimate; 0 = off', 's',
-          low=0.0, high=100.0),
-    Param('load_integral_limit', 3.0, 'clamp of the integral load estimate', 'N m',
-          low=0.0, high=50.0),
-    Param('min_tension', 3.0, 'tension each tendon keeps at the commanded equilibrium', 'N',
-          low=0.0, high=200.0),
-    Param('stiffness_relax_rate', 0.5, 'rate at which a stiffness raised above K_d for the '
-          'load is given back once no longer needed', 'N m/rad/s', low=0.001, high=1000.0),
-    Param('feedforward_filter_time', 0.02, 'low-pass time constant of the inertial '
-          'feed-forward torque (the motors need not chase jerk steps)', 's', low=0.0,
-          high=1.0),
-    Param('deflection_budget', 0.1, 'largest spring deflection M a / K the reference '
-          'acceleration may ask (lowers the acceleration limit of a soft joint)', 'rad',
-          low=0.001, high=1.0),
-    Param('jerk_time', 0.1, 'the reference jerk is limited to deflection_budget K / '
-          '(M jerk_time): how fast the feed-forward deflection may build', 's',
-          low=0.001, high=10.0),
-    Param('torque_margin', 0.1, 'spring torque kept free for feedback when choosing the '
-          'feasible stiffness', 'N m', low=0.0, high=20.0),
-    Param('motor_torque_reserve', 0.3, 'fraction of the motor torque limit kept for motion '
-          '(the rest may hold spring tension)', low=0.0, high=0.9),
-    Param('trajectory.max_velocity', list(_LIMITS.velocity), 'joint velocity limits',
-          'rad/s', low=0.01, high=20.0, length=2),
-    Param('trajectory.max_acceleration', list(_LIMITS.acceleration),
-          'joint acceleration limits', 'rad/s^2', low=0.1, high=500.0, length=2),
-    Param('trajectory.max_jerk', list(_LIMITS.jerk), 'joint jerk limits', 'rad/s^3',
-          low=1.0, high=1.0e5, length=2),
-    Param('trajectory.max_stiffness_rate', list(_LIMITS.stiffness_rate),
-          'stiffness rate limits', 'N m/rad/s', low=0.01, high=1000.0, length=2),
-    Param('trajectory.max_stiffness_acceleration', list(_LIMITS.stiffness_acceleration),
-          'stiffness acceleration limits', 'N m/rad/s^2', low=0.1, high=1.0e4, length=2),
-    Param('trajectory.max_stiffness_jerk', list(_LIMITS.stiffness_jerk),
-          'stiffness jerk limits', 'N m/rad/s^3', low=1.0, high=1.0e6, length=2),
-    Param('setpoint_timeout', 0.0, 'time without a joint_setpoint before the reference holds '
-          'where it is; 0 = setpoints latch', 's', low=0.0, high=3600.0),
-])
-
-
-@dataclass(frozen=True)
-class DecouplerConfig:
-    """Settings of the decoupler, one field per CONFIG_SCHEMA parameter (SI)."""
-
-    gravity_compensation: bool = True
-    inertia_feedforward: bool = True
-    stiffness_policy: str = 'nearest'
-    damping_ratio: float = 0.7
-    motor_bandwidth: float = 110.0         # rad/s
-    load_integral_time: float = 0.25       # s, 0 = off
-    load_integral_limit: float = 3.0       # N m
-    min_tension: float = 3.0               # N
-    torque_margin: float = 0.1             # N m
-    feedforward_filter_time: float = 0.02  # s
-    stiffness_relax_rate: float = 0.5      # N m/rad/s
-    deflection_budget: float = 0.1         # rad
-    jerk_time: float = 0.1                 # s
-    motor_torque_reserve: float = 0.3      # fraction of the motor torque limit
-    limits: Limits = field(default_factory=Limits)
-    setpoint_timeout: float = 0.0          # s, 0 = latch
-
-    @classmethod
-    def from_values(cls, values: dict) -> 'DecouplerConfig':
-        """From {parameter name: value} of CONFIG_SCHEMA (missing names: defaults)."""
-        v = {**CONFIG_SCHEMA.defaults(), **values}
-        problems = CONFIG_SCHEMA.validate(v)
-        if problems:
-            raise ValueError('; '.join(problems))
-        t = 'trajectory.max_'
-        limits = Limits(*(tuple(v[t + name]) for name in (
-            'velocity', 'acceleration', 'jerk', 'stiffness_rate', 'stiffness_acceleration',
-            'stiffness_jerk')))
-        plain = {f.name: v[f.name] for f in fields(cls) if f.name != 'limits'}
-        return cls(limits=limits, **plain)
-
 
 class MotorTargets(NamedTuple):
     """One update's output, motors order (j0_m1, j0_m2, j1_m1, j1_m2), SI."""
@@ -184,6 +105,7 @@ class Decoupler:
         self._last_t = None
         self._theta_prev = None
         self._t_prev = None
+        self.collision = CollisionReflex(params, config.collision)
 
     @property
     def started(self) -> bool:
@@ -204,7 +126,10 @@ class Decoupler:
             self._replan(t, list(q_measured), None)
 
     def configure(self, config: DecouplerConfig, t=None):
-        """New settings; a running reference re-plans under the new limits."""
+        """New settings; a running reference re-plans under the new limits. New
+        collision settings re-arm the reflex."""
+        if config.collision != self.config.collision:
+            self.collision = CollisionReflex(self.params, config.collision)
         self.config = config
         if self.started:
             self.reference.limits = config.limits
@@ -214,7 +139,10 @@ class Decoupler:
     # --- setpoints -------------------------------------------------------------
 
     def setpoint_rejection(self, positions: dict, joints) -> str:
-        """Why a joint setpoint {joint: q [rad]} is refused (joint limits), or None."""
+        """Why a joint setpoint {joint: q [rad]} is refused (joint limits, a collision
+        halt), or None."""
+        if self.collision.halted:
+            return 'halted after a collision: setpoints are refused until re-armed'
         lim = self.params.limits
         for j, joint in enumerate(joints):
             q = positions.get(joint)
@@ -339,9 +267,22 @@ class Decoupler:
         return feasible_stiffness(p, abs(load) + cfg.torque_margin,
                                   min_stretch(p, cfg.min_tension), dl_max)
 
-    def update(self, t, q, dq):
+    def rearm(self, t) -> str:
+        """End a collision reaction on request (its stiffness comes back rate-limited)."""
+        return self.collision.rearm(t)
+
+    def _collision_check(self, t, q, dq, tau_e, stamp):
+        event = self.collision.update(t if stamp is None else stamp, q, dq, tau_e)
+        if event is not None and event.reaction in ('hold', 'halt'):
+            (_, _, _), (k_now, _) = self.reference.sample(t)
+            self.reference = Reference(self.config.limits, t, q, k_now)
+
+    def update(self, t, q, dq, tau_e=None, stamp=None):
         """One update at time t [s] with measured q [rad], q_dot [rad/s].
 
+        ``tau_e``: the measured spring torque per joint [N m] of that sample, for
+        the collision reflex (None: no detection), ``stamp`` [s] the sample's
+        time (default t; a repeated stamp is not a new sample for the observer).
         Returns (MotorTargets, (JointStatus, JointStatus), timed_out) where
         timed_out is True on the update that started a setpoint-timeout hold.
         """
@@ -350,6 +291,9 @@ class Decoupler:
         p, cfg = self.params, self.config
         dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
         self._last_t = t
+        if tau_e is not None:
+            self._collision_check(t, q, dq, tau_e, stamp)
+        collided = self.collision.collided
         timed_out = self._check_timeout(t)
         self._give_back_path_stiffness(t)
         (q_r, dq_r, ddq_r), (k_r, _) = self.reference.sample(t)
@@ -365,6 +309,7 @@ class Decoupler:
         for j in range(2):
             load = tau_ff[j] + self.load_estimate[j]
             k, interval = self._stiffness(j, k_r[j], load, dt)
+            k = self.collision.stiffness(j, k, interval[0], cfg.limits.stiffness_rate[j], dt)
             m_jj = float(m[j][j])
             e, de = q[j] - q_r[j], dq[j] - dq_r[j]
             d_inj = injected_damping(k, m_jj, passive[j], cfg.damping_ratio,
@@ -385,7 +330,8 @@ class Decoupler:
             springs.append((k, tau_s, k_acc[j] / (2.0 * s.a * rs * rj * rj)))
             flags = (FLAG_STIFFNESS_ADJUSTED if abs(k - self.stiffness_requested[j]) > 1e-9
                      else 0) | (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
-                (FLAG_HOLDING if self.holding else 0) | (FLAG_SATURATED if saturated else 0)
+                (FLAG_HOLDING if self.holding else 0) | (FLAG_SATURATED if saturated else 0) | \
+                (FLAG_COLLISION if collided else 0)
             least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
             status.append(JointStatus(q_r[j], self.stiffness_requested[j], k, interval[0],
                                       interval[1], flags, least - cfg.min_tension,

@@ -12,27 +12,43 @@ It updates on a timer at ``update_rate``, and at once when a good
 joint_setpoint arrives (``update_on_setpoint``, at most once per period), so a
 setpoint reaches the motors without waiting for the timer. Before it has
 both states it publishes nothing; it starts by holding what it measures.
+
+Inputs are judged against decoupler_config.INPUT_RANGES (names, lengths,
+finite, in range); joint_states whose stamp goes back are refused too. A
+refused message is counted in ``rejections`` with a throttled warning naming
+the topic and field; the last good input stays. A graph check
+(vsa_arm_control.graph_watch) warns about a second writer of joint_states or
+any other writer of motor_setpoint.
+
+Collision reflex (Decoupler): joint_states.effort (tau_E) feeds it; an event
+is logged and published on ``decoupler/collision`` (diagnostic_msgs/
+DiagnosticStatus: level WARN, message, values joint, torque_nm, time_s,
+reaction, state; and one with state armed, level OK, when the reaction ends);
+the Trigger service ``decoupler/rearm`` ends a reaction.
 """
 
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
 
-from .decoupler import CONFIG_SCHEMA, STATUS_FIELDS, Decoupler, DecouplerConfig
+from .decoupler import CONFIG_SCHEMA, INPUT_RANGES, STATUS_FIELDS, Decoupler, DecouplerConfig
 from .equilibrium import stiffness_rejection
+from .graph_watch import WriterWatch
+from .inputs import Rejections, checked_joint_state
 from .model import MODEL_SCHEMA, ArmParams, arm_params_from
 from .parameters import Param, Schema
-from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, named_values, \
-    on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
+from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, \
+    on_demand_publisher, read_float_array, read_joint_state, spin_nodes, stamp_parts
 from .ros_parameters import declare_schema, watch_parameters
 from .wire import JointStateEncoder
 
 THROTTLE_S = 1.0
-MAX_SETPOINT_VELOCITY = 20.0   # rad/s, physical range of joint_setpoint velocity
 
 
 def node_schema(joints, stiffness_check=None):
@@ -66,13 +82,15 @@ class DecouplerNode(PolledInputs, Node):
         self.period = 1.0 / values['update_rate']
         self.update_on_setpoint = values['update_on_setpoint']
         self.q, self.dq, self.theta = None, None, None
+        self.tau_e, self._stamp_ns = None, None     # of the newest accepted joint_states
         self._last_update = None         # time.monotonic() of the last update
         self._last_setpoint_update = None
+        self.rejections = Rejections(THROTTLE_S)
 
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10,
                                  raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
-                                 self._on_stiffness_setpoint, 10)
+                                 self._on_stiffness_setpoint, 10, raw=True)
         # Latest-value inputs, polled by the update (ros_common.PolledInputs).
         self._joint_states_sub = self.create_polled_subscription(
             JointState, 'joint_states', self._on_joint_states, latest_value_qos(), raw=True)
@@ -82,6 +100,8 @@ class DecouplerNode(PolledInputs, Node):
         self._motor_setpoint = JointStateEncoder(self.motors)
         self.status_pub, self._status_listeners = on_demand_publisher(
             self, Float64MultiArray, 'decoupler/status')
+        self.collision_io = CollisionIo(self, self.core, self._now)
+        self.writers = WriterWatch(self, {'joint_states': None, 'motor_setpoint': 'own'})
         self.timer = self.create_timer(self.period, self._update)
 
     # --- parameters ---------------------------------------------------------
@@ -117,24 +137,20 @@ class DecouplerNode(PolledInputs, Node):
     def _warn(self, text):
         self.get_logger().warning(text, throttle_duration_sec=THROTTLE_S)
 
+    def _refuse(self, topic, reason):
+        if self.rejections.refuse(topic, reason, time.monotonic()):
+            self.get_logger().warning(f'{topic} rejected: {reason}; keeping the last good one')
+
     def _on_joint_setpoint(self, raw):
         try:
-            msg = read_joint_state(raw)
-            positions = named_values(msg.name, msg.position, self.joints,
-                                     'joint_setpoint.position')
-            velocities = named_values(msg.name, msg.velocity, self.joints,
-                                      'joint_setpoint.velocity') if msg.velocity else {}
-            if not positions:
-                raise ValueError('no joint names')
-            fast = [j for j, v in velocities.items() if abs(v) > MAX_SETPOINT_VELOCITY]
-            if fast:
-                raise ValueError(f'joint_setpoint.velocity: |v| > {MAX_SETPOINT_VELOCITY} '
-                                 f'rad/s for {fast}')
+            got = checked_joint_state('joint_setpoint', read_joint_state(raw), self.joints,
+                                      INPUT_RANGES['joint_setpoint'], subset=True)
+            positions, velocities = got['position'], got.get('velocity', {})
             reason = self.core.setpoint_rejection(positions, self.joints)
             if reason:
-                raise ValueError(reason)
+                raise ValueError(f'joint_setpoint.position: {reason}')
         except ValueError as err:
-            self._warn(f'joint_setpoint rejected: {err}; keeping the last good setpoint')
+            self._refuse('joint_setpoint', err)
             return
         if not self.core.started:
             self._warn('joint_setpoint before the first joint_states/motor_states: ignored')
@@ -149,34 +165,45 @@ class DecouplerNode(PolledInputs, Node):
             self._update()
             self.timer.reset()          # next tick one full period from now
 
-    def _on_stiffness_setpoint(self, msg):
-        data = list(msg.data)
-        if len(data) != len(self.joints):
-            self._warn(f'stiffness_setpoint rejected: {len(data)} values, expected '
-                       f'{len(self.joints)} ({self.joints} order; NaN = keep)')
+    def _on_stiffness_setpoint(self, raw):
+        try:
+            data = read_float_array(raw)
+            if len(data) != len(self.joints):
+                raise ValueError(f'stiffness_setpoint.data: {len(data)} values, expected '
+                                 f'{len(self.joints)} ({self.joints} order; NaN = keep)')
+        except ValueError as err:
+            self._refuse('stiffness_setpoint', err)
             return
         updates = [Parameter(f'{j}.stiffness', Parameter.Type.DOUBLE, float(k))
                    for j, k in zip(self.joints, data) if not math.isnan(k)]
         result = self.set_parameters_atomically(updates) if updates else None
         if result is not None and not result.successful:
-            self._warn(f'stiffness_setpoint rejected: {result.reason}')
+            self._refuse('stiffness_setpoint', f'stiffness_setpoint.data: {result.reason}')
 
     def _on_joint_states(self, raw):
         try:
             msg = read_joint_state(raw)
-            q = named_values(msg.name, msg.position, msg.name, 'joint_states.position')
-            dq = named_values(msg.name, msg.velocity, msg.name, 'joint_states.velocity')
-            self.q, self.dq = [q[j] for j in self.joints], [dq[j] for j in self.joints]
-        except (ValueError, KeyError) as err:
-            self._warn(f'joint_states rejected: {err}')
+            got = checked_joint_state('joint_states', msg, self.joints,
+                                      INPUT_RANGES['joint_states'], ('position', 'velocity'))
+            if self._stamp_ns is not None and msg.stamp_ns < self._stamp_ns:
+                raise ValueError(f'joint_states.header.stamp goes back by '
+                                 f'{(self._stamp_ns - msg.stamp_ns) * 1e-9:.6g} s')
+        except ValueError as err:
+            self._refuse('joint_states', err)
+            return
+        self._stamp_ns = msg.stamp_ns
+        self.q, self.dq = [got['position'][j] for j in self.joints], \
+            [got['velocity'][j] for j in self.joints]
+        effort = got.get('effort')
+        self.tau_e = [effort[j] for j in self.joints] if effort else None
 
     def _on_motor_states(self, raw):
         try:
-            msg = read_joint_state(raw)
-            theta = named_values(msg.name, msg.position, msg.name, 'motor_states.position')
-            self.theta = [theta[m] for m in self.motors]
-        except (ValueError, KeyError) as err:
-            self._warn(f'motor_states rejected: {err}')
+            got = checked_joint_state('motor_states', read_joint_state(raw), self.motors,
+                                      INPUT_RANGES['motor_states'])
+            self.theta = [got['position'][m] for m in self.motors]
+        except ValueError as err:
+            self._refuse('motor_states', err)
 
     # --- the work -----------------------------------------------------------
 
@@ -190,7 +217,10 @@ class DecouplerNode(PolledInputs, Node):
             self.destroy_subscription(self._motor_states_sub)   # needed no more
             self.get_logger().info(f'holding measured q = {[round(v, 4) for v in self.q]} rad')
         t = self._now()
-        targets, status, timed_out = self.core.update(t, self.q, self.dq)
+        targets, status, timed_out = self.core.update(
+            t, self.q, self.dq, self.tau_e, self._stamp_ns * 1e-9 if self._stamp_ns else None)
+        if self.core.collision.events:
+            self.collision_io.report()
         if timed_out:
             self._warn('no joint_setpoint within setpoint_timeout: holding position')
         while self.core.problems:
@@ -218,6 +248,50 @@ def status_message(joints, status) -> Float64MultiArray:
                             stride=len(rows)),
         MultiArrayDimension(label=','.join(STATUS_FIELDS), size=n, stride=n)]
     return msg
+
+
+class CollisionIo:
+    """The collision reflex on ROS: ``decoupler/collision`` events (logged too) and the
+    ``decoupler/rearm`` Trigger service."""
+
+    def __init__(self, node, core, now):
+        self.node, self.core, self.now = node, core, now
+        self.publisher = node.create_publisher(DiagnosticStatus, 'decoupler/collision', 10)
+        node.create_service(Trigger, 'decoupler/rearm', self._on_rearm)
+
+    def _on_rearm(self, request, response):
+        response.message = self.core.rearm(self.now())
+        response.success = True
+        self.report()
+        return response
+
+    def report(self):
+        """Log and publish the core's collision events, then forget them."""
+        events, self.core.collision.events = self.core.collision.events, []
+        logger = self.node.get_logger()
+        for message in map(collision_message, events):
+            if message.level == DiagnosticStatus.OK:
+                logger.info(message.message)
+            else:
+                logger.warning(message.message)
+            self.publisher.publish(message)
+
+
+def collision_message(event) -> DiagnosticStatus:
+    """decoupler/collision: a ('collision', CollisionEvent) or ('rearmed', how, t) event."""
+    if event[0] == 'collision':
+        e = event[1]
+        values = {'state': 'collided', 'joint': e.joint, 'torque_nm': f'{e.torque:.6g}',
+                  'time_s': f'{e.time:.6f}', 'reaction': e.reaction}
+        text = (f'collision: {e.joint} external torque {e.torque:+.3g} N m at t = '
+                f'{e.time:.3f} s; reaction {e.reaction} until decoupler/rearm'
+                + ('' if e.reaction == 'halt' else ' or the release'))
+        level = DiagnosticStatus.WARN
+    else:
+        values = {'state': 'armed', 'how': event[1], 'time_s': f'{event[2]:.6f}'}
+        text, level = f'collision reflex re-armed ({event[1]})', DiagnosticStatus.OK
+    return DiagnosticStatus(level=level, name='decoupler: collision', message=text,
+                            values=[KeyValue(key=k, value=v) for k, v in values.items()])
 
 
 def main(args=None):

@@ -5,7 +5,9 @@ returns; all behaviour is here:
 
 * until the first setpoint: zero torque (nothing to hold yet);
 * each motor state -> one PID sample, dt from the states' stamps (the
-  plant's time, not the delivery's); the command carries the state's stamp;
+  plant's time, not the delivery's); the command carries the state's stamp
+  verbatim, also the zero torque before the first setpoint (the plant accepts
+  only answers to its own recent states: vsa_arm_control.authority);
 * a repeated stamp (a lockstep plant republishing while stalled) is answered
   with the torque already computed for it, no new PID sample;
 * setpoint older than ``setpoint_timeout`` [s]: keep regulating to it with
@@ -22,7 +24,16 @@ logs them, throttled, and counts them on /diagnostics.
 
 from typing import NamedTuple, Optional
 
+from .inputs import MOTOR_ANGLE, MOTOR_RATE, MOTOR_SETPOINT_ANGLE, MOTOR_SETPOINT_RATE, \
+    MOTOR_TORQUE
 from .pid import Gains, Pid
+
+# The physical range of each field the motor_pid node reads ({topic: {field: Bound}}).
+INPUT_RANGES = {
+    'motor_setpoint': {'position': MOTOR_SETPOINT_ANGLE, 'velocity': MOTOR_SETPOINT_RATE,
+                       'effort': MOTOR_TORQUE},
+    'motor_states': {'position': MOTOR_ANGLE, 'velocity': MOTOR_RATE, 'effort': MOTOR_TORQUE},
+}
 
 
 class MotorCommand(NamedTuple):
@@ -69,11 +80,12 @@ class MotorController:
         """A motor state (theta [rad], theta_dot [rad/s] or None) received at now_ns,
         stamped stamp_ns (0 = unstamped: the receipt time is used)."""
         self._state_ns = now_ns
+        answered = stamp_ns
         stamp_ns = stamp_ns if stamp_ns > 0 else now_ns
         if self.setpoint_value is None:
-            return MotorCommand(stamp_ns, 0.0)
+            return MotorCommand(answered, 0.0)
         if stamp_ns == self._last_stamp_ns:
-            return MotorCommand(stamp_ns, self.pid.output)
+            return MotorCommand(answered, self.pid.output)
         theta_d, velocity_d, effort = self.setpoint_value
         if now_ns - self._setpoint_ns > self.setpoint_timeout_ns:
             if not self._holding:
@@ -89,7 +101,7 @@ class MotorController:
                                   f'{self.pid.rejected} (motor_states stamps must increase)'))
         else:
             self._last_stamp_ns = stamp_ns
-        return MotorCommand(stamp_ns, self.pid.output)
+        return MotorCommand(answered, self.pid.output)
 
     def on_watchdog(self, now_ns) -> Optional[str]:
         """Periodic check; returns a problem text when the state just went stale."""

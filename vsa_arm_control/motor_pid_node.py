@@ -15,7 +15,11 @@ Topics (relative to the namespace):
 
 The PID runs on each motor state (a loop closed at the plant's rate wants no
 timer's extra wait), and a watchdog every state_timeout / 4 (at most 50 ms)
-notices a stale state. All behaviour is in MotorController.
+notices a stale state. All behaviour is in MotorController. Its own motor's
+entry of each input is judged against motor_control.INPUT_RANGES; a refused
+message is counted (``rejections``) with a throttled warning naming the
+topic and field. A graph check (vsa_arm_control.graph_watch) warns about a
+second writer of motor_setpoint or motor_states, or a fifth of motor_command.
 """
 
 import math
@@ -25,7 +29,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .motor_control import MotorController
+from .graph_watch import WriterWatch
+from .inputs import Rejections
+from .motor_control import INPUT_RANGES, MotorController
 from .parameters import Param, Schema
 from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, \
     on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
@@ -60,8 +66,10 @@ class MotorPidNode(PolledInputs, Node):
         self._configure(values, {'*'})
         self.gains = PidParameters(self, self.control.pid)
         watch_parameters(self, SCHEMA, self._configure)
-        self.rejected_counts = {'motor_setpoint': 0, 'motor_states': 0}
+        self.rejections = Rejections(WARN_PERIOD_S)
         self._warned = {}
+        self.writers = WriterWatch(self, {'motor_setpoint': None, 'motor_states': None,
+                                          'motor_command': None})
 
         self.command_pub = self.create_publisher(JointState, 'motor_command', 10)
         self._command = JointStateEncoder([self.motor], fields=('effort',))
@@ -90,16 +98,22 @@ class MotorPidNode(PolledInputs, Node):
             self._warned[key] = now
             self.get_logger().warning(f'{self.motor}: {text}')
 
+    @property
+    def rejected_counts(self):
+        return {t: self.rejections.counts.get(t, 0) for t in INPUT_RANGES}
+
     def _own_sample(self, raw, topic):
         """(stamp [ns], position, velocity or None, effort or 0) of this motor, or None."""
+        ranges = INPUT_RANGES[topic]
         try:
             msg = read_joint_state(raw)
-            return (msg.stamp_ns, own_entry(msg, 'position', self.motor, True),
-                    own_entry(msg, 'velocity', self.motor, False),
-                    own_entry(msg, 'effort', self.motor, False) or 0.0)
+            return (msg.stamp_ns, own_entry(msg, 'position', self.motor, True, ranges, topic),
+                    own_entry(msg, 'velocity', self.motor, False, ranges, topic),
+                    own_entry(msg, 'effort', self.motor, False, ranges, topic) or 0.0)
         except ValueError as exc:
-            self.rejected_counts[topic] += 1
-            self._warn(topic, f'{topic} rejected, last good kept: {exc}')
+            if self.rejections.refuse(topic, exc, time.monotonic()):
+                self.get_logger().warning(f'{self.motor}: {topic} rejected, last good kept: '
+                                          f'{exc}')
             return None
 
     def _on_setpoint(self, raw):
@@ -134,21 +148,30 @@ class MotorPidNode(PolledInputs, Node):
             self._warn(*self.control.problems.pop(0))
 
 
-def own_entry(msg, field, name, required):
+def own_entry(msg, field, name, required, ranges=None, topic=''):
     """``name``'s value in JointState ``field``; None when the field is empty and not
-    required. Raises ValueError naming the field. Only this entry is judged (a NaN
-    for another motor is that PID's problem), by index: it runs at 1 kHz."""
+    required. Raises ValueError naming the field: a length mismatch, not exactly one
+    entry for ``name``, a non-finite value or one outside ``ranges[field]`` (a Bound).
+    Only this entry is judged (a NaN for another motor is that PID's problem), by
+    index: it runs at 1 kHz."""
     values = getattr(msg, field)
+    where = f'{topic}.{field}' if topic else field
     if len(values) == 0 and not required:
         return None
     names = msg.name
     if len(values) != len(names):
-        raise ValueError(f'{field}: {len(values)} values for {len(names)} names')
+        raise ValueError(f'{where}: {len(values)} values for {len(names)} names')
     if names.count(name) != 1:
-        raise ValueError(f'name: {names.count(name)} entries for {name!r} in {list(names)}')
+        raise ValueError(f'{topic + "." if topic else ""}name: {names.count(name)} entries '
+                         f'for {name!r} in {list(names)}')
     value = values[names.index(name)]
-    if not math.isfinite(value):
-        raise ValueError(f'{field}: non-finite value {value} for {name!r}')
+    bound = ranges.get(field) if ranges else None
+    if bound is not None:
+        reason = bound.problem(where, name, value)
+        if reason:
+            raise ValueError(reason)
+    elif not math.isfinite(value):
+        raise ValueError(f'{where}: non-finite value {value} for {name!r}')
     return value
 
 

@@ -271,6 +271,14 @@ def read_joint_state(raw: bytes) -> JointStateData:
                               tuple(msg.velocity), tuple(msg.effort))
 
 
+def read_float_array(raw: bytes):
+    """The data of a serialized std_msgs/Float64MultiArray; ValueError when malformed."""
+    try:
+        return list(deserialize_message(raw, Float64MultiArray).data)
+    except Exception as exc:  # noqa: BLE001 - rclpy raises RMWError (a RuntimeError)
+        raise ValueError(f'malformed message ({len(raw)} bytes): {exc}') from None
+
+
 def clock_ns(clock) -> int:
     """``clock.now().nanoseconds`` (ROS or sim time) without building an rclpy
     Time: 1.4 us instead of 6 us, which counts in a 1 kHz callback."""

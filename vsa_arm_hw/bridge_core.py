@@ -21,7 +21,8 @@ Safety (what it does, in order of precedence):
   (the last good one stays), target motion is limited to ``velocity_limit``
   and ``acceleration_limit`` (a step becomes a trapezoid);
   torques are clamped to +-``torque_limit`` (absurd ones, over 10x the limit
-  or non-finite, refused); a motor past a position limit with torque pushing
+  or non-finite, refused); a torque command must answer one of the bridge's
+  last STAMP_WINDOW states (command authority); a motor past a position limit with torque pushing
   it further is held at the limit in CSP instead. The drives get the same
   limits (0x607D, 0x6072) at configure.
 Every controlword comes from cia402.command_towards: a legal step or a hold.
@@ -38,6 +39,7 @@ from .params import BridgeConfig, drive_settings
 from .pdo import drive_layout
 
 ABSURD = 10.0                    # commands beyond 10 x a limit are refused, not clamped
+STAMP_WINDOW = 64                # published states a motor_command may answer
 MODE_REPORTS = 3                 # TPDO2 reports of a wrong mode in a row that trip
 
 
@@ -72,7 +74,8 @@ class BridgeCore:
         self.sync_ns = 0
         self.sync_wall = 0.0                 # time.time() of the last SYNC (see on_frame)
         self.late_replies = 0
-        self.stale_commands = 0
+        self.stale_commands = 0              # commands answering no state of ours
+        self.refused = {m: 0 for m in MOTORS}   # ... per motor
         self._stamp_cycle = {}               # stamp of a published Measurement -> its cycle
         self._last_sync_at = None
         self._reported_cycle = -1
@@ -148,6 +151,8 @@ class BridgeCore:
 
     def set_setpoint(self, now, values: dict):
         """Position setpoints {motor: theta [rad]}; returns a refusal reason or None."""
+        if not values:
+            return 'motor_setpoint name: no motor named: refused'
         lo, hi = self.config.position_limits
         bad = {m: v for m, v in values.items() if not (math.isfinite(v) and lo <= v <= hi)}
         if bad:
@@ -161,22 +166,30 @@ class BridgeCore:
         """Torque commands {motor: tau [N m]}; returns a refusal reason or None.
 
         ``stamp_ns``: the motor_states stamp the command answers (motor_pid stamps it
-        so). A command answering no state of ours (a PID's safe zero output after
-        it lost the states) is ignored; once the last command answers a state more
+        so). Command authority: a command answering none of the last STAMP_WINDOW
+        states this bridge published (an unstamped or foreign writer's) is refused,
+        counted per motor in ``refused``; once the last command answers a state more
         than ``effort_max_age_cycles`` cycles old, the drive holds position (CSP)
         instead of applying a torque computed from stale state.
         """
+        if not values:
+            return 'motor_command name: no motor named: refused'
         limit = self.config.torque_limit
         bad = {m: v for m, v in values.items() if not (math.isfinite(v) and
                                                          abs(v) <= ABSURD * limit)}
         if bad:
             return f'motor_command effort {bad} not within +-{ABSURD * limit} N m: refused'
         answered = self.cycle
-        if stamp_ns is not None and self.config.values['effort_max_age_cycles']:
+        if stamp_ns is not None:
             answered = self._stamp_cycle.get(stamp_ns)
-            if answered is None:           # answers no state of ours (a PID's safe output)
+            if answered is None:
                 self.stale_commands += 1
-                return None
+                for m in values:
+                    self.refused[m] = self.refused.get(m, 0) + 1
+                return (f'motor_command for {", ".join(values)} refused: its stamp answers '
+                        f'none of the last {STAMP_WINDOW} motor_states of this bridge')
+            if not self.config.values['effort_max_age_cycles']:
+                answered = self.cycle          # judged by command_timeout only
         for d in self.drives:
             if d.motor in values:
                 d.effort, d.effort_at = min(max(float(values[d.motor]), -limit), limit), now
@@ -405,7 +418,7 @@ class BridgeCore:
             observable.append(seen)
         rates = [r.update(v, dt) for r, v in zip(self._rates, theta + q)]
         self._stamp_cycle[self.sync_ns] = self.cycle
-        if len(self._stamp_cycle) > 64:
+        if len(self._stamp_cycle) > STAMP_WINDOW:
             del self._stamp_cycle[next(iter(self._stamp_cycle))]
         return Measurement(self.sync_ns, tuple(theta), tuple(rates[:4]), tuple(torque),
                            tuple(tension), tuple(q), tuple(rates[4:]), tuple(tau_e), tuple(k),

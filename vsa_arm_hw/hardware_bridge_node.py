@@ -12,7 +12,11 @@ that do not act, and the decoupler would start from a pose the arm leaves on act
   motor_states, joint_states (JointState, as CDR bytes), joint_stiffness, spring_tension
   (Float64MultiArray, while subscribed), /diagnostics (1 Hz and on events).
 In: motor_setpoint (command_mode position) or motor_command (effort), taken by the cycle
-thread at each cycle (polled, best effort).
+thread at each cycle (polled, best effort). A refused command (malformed, non-finite, out of
+range, in effort mode one answering none of the bridge's recent states: bridge_core) is counted
+in ``rejections`` with a throttled warning naming the topic and field; a graph check
+(vsa_arm_control.graph_watch) warns about any other writer of joint_states or motor_states and
+about an unexpected writer of the command topic.
 """
 
 import time
@@ -23,6 +27,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from vsa_arm_control.graph_watch import WriterWatch
+from vsa_arm_control.inputs import Rejections
 from vsa_arm_control.model import JOINTS, MOTORS
 from vsa_arm_control.ros_common import PolledInputs, float_array, latest_value_qos, \
     named_values, on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
@@ -53,9 +59,13 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
         self._motors_out, self._joints_out = JointStateEncoder(MOTORS), JointStateEncoder(JOINTS)
         position = self.config.command_mode == 'position'
         self._field = 'position' if position else 'effort'
+        self._command_topic = 'motor_setpoint' if position else 'motor_command'
         self._command_sub = self.create_polled_subscription(
-            JointState, 'motor_setpoint' if position else 'motor_command', self._on_command,
+            JointState, self._command_topic, self._on_command,
             latest_value_qos(1 if position else 10), raw=True)
+        self.rejections = Rejections(2.0)
+        self.writers = WriterWatch(self, {self._command_topic: None, 'joint_states': 'own',
+                                          'motor_states': 'own'})
         self.create_service(Trigger, '~/halt', self._on_halt)
         self.create_service(Trigger, '~/recover', self._on_recover)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -148,19 +158,21 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
         self.take_polled(self._command_sub)
 
     def _on_command(self, raw):
+        topic = self._command_topic
         try:
             msg = read_joint_state(raw)
-            values = named_values(msg.name, getattr(msg, self._field), MOTORS, self._field)
+            values = named_values(msg.name, getattr(msg, self._field), MOTORS,
+                                  f'{topic}.{self._field}')
         except ValueError as exc:
-            reason = f'{self._command_sub.topic_name} rejected: {exc}'
+            reason = f'{topic} rejected: {exc}'
         else:
             with self.bus.lock:
                 if self._field == 'position':
                     reason = self.bus.core.set_setpoint(time.monotonic(), values)
                 else:
                     reason = self.bus.core.set_effort(time.monotonic(), values, msg.stamp_ns)
-        if reason:
-            self.get_logger().warning(reason, throttle_duration_sec=2.0)
+        if reason and self.rejections.refuse(topic, reason, time.monotonic()):
+            self.get_logger().warning(reason)
 
     def _publish(self, m):
         if not self._active:

@@ -7,7 +7,11 @@ last step); the decoupler updates at ``update_rate`` (500 Hz) from the latest
 joint state, and the PIDs use its output from the next motor state on.
 ``command_delay`` adds whole steps of delay to the motor torques (a slower
 bus, a loaded machine) and ``plant_params`` gives the simulated arm other
-parameters than the controllers' model, for robustness checks.
+parameters than the controllers' model, for robustness checks. With
+``collision=True`` the decoupler also gets the spring torque tau_E of each
+sample, as the node does from joint_states: its collision reflex
+(``config.collision``) runs; off by default, so the control figures are those
+of the law alone.
 
     arm = HeadlessArm()
     arm.set_stiffness((6.0, 4.0))
@@ -31,7 +35,7 @@ class HeadlessArm:
     def __init__(self, params: ArmParams = None, config: DecouplerConfig = None,
                  gains: Gains = None, step_rate=1000.0, update_rate=500.0,
                  x0=None, contact: ContactParams = None, command_delay=0, jit=None,
-                 plant_params: ArmParams = None):
+                 plant_params: ArmParams = None, collision=False):
         self.params = params or ArmParams()
         self.plant = ArmPlant(plant_params or self.params, contact)
         self.sim = Simulation(self.plant, 1.0 / step_rate, 1, x0, jit=jit)
@@ -43,6 +47,7 @@ class HeadlessArm:
         self.targets = None             # the decoupler output the PIDs use
         self._pending = None            # ... and the one they use from the next state
         self.status = None
+        self.collision = collision
         self._torques = deque([(0.0,) * 4] * (command_delay + 1), maxlen=command_delay + 1)
         x = self.sim.x
         self.decoupler.start(self.time, x[0:2], x[4:8])
@@ -97,7 +102,9 @@ class HeadlessArm:
         if self._pending is not None:
             self.targets, self._pending = self._pending, None
         if self.sim.steps % self._decimation == 0:
-            self._pending, self.status, _ = self.decoupler.update(self.time, x[0:2], x[2:4])
+            tau_e = self.plant.outputs(x).joint_torque if self.collision else None
+            self._pending, self.status, _ = self.decoupler.update(self.time, x[0:2], x[2:4],
+                                                                  tau_e)
             if self.targets is None:
                 self.targets, self._pending = self._pending, None
         t = self.targets

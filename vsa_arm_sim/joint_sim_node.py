@@ -8,7 +8,10 @@ input stays in force.
 
 Subscribes (relative to the namespace, /vsa_arm in the suite):
   motor_command   sensor_msgs/JointState, name ⊆ motors, effort = tau_M [N m],
-                  |tau_M| <= max_motor_effort; commands merge by name. A motor
+                  |tau_M| <= max_motor_effort, stamp = one of the last motor_states
+                  this node published (command authority, vsa_arm_control.authority:
+                  others are refused and counted per motor in
+                  ``core.authority.refused``); commands merge by name. A motor
                   whose last command is older than ``motor_command_timeout`` [s]
                   gets zero torque. Free-running, the commands are polled (taken
                   at each step, best effort); lockstep, reliable, each one on
@@ -31,6 +34,10 @@ Publishes, once per simulation step:
 Service: ~/reset (std_srvs/Trigger): the initial.* state, no payload, no
   external torque, no commands; clears a fault. The only way out of a fault.
 
+A graph check (vsa_arm_control.graph_watch) warns about any other writer of
+joint_states or motor_states, and about more writers of motor_command than
+motors. Refusals are counted per topic in ``rejections``.
+
 A fault (a non-finite or absurd state, sim_core.FAULT_LIMITS) stops the plant:
 it publishes the last good state with zero velocities, logs the reason
 (error, throttled) and keeps it in ``JointSimNode.fault`` for diagnostics.
@@ -43,7 +50,6 @@ stamped with the simulated time; while stalled for
 stamp (a consumer that integrates per message should skip a repeated stamp).
 """
 
-import math
 import time
 
 from builtin_interfaces.msg import Time
@@ -54,6 +60,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from vsa_arm_control.graph_watch import WriterWatch
+from vsa_arm_control.inputs import Rejections
 from vsa_arm_control.ros_common import PolledInputs, clock_ns, declare_model_parameters, \
     float_array, latest_value_qos, named_values, on_demand_publisher, read_joint_state, \
     spin_nodes, stamp_parts
@@ -88,7 +96,7 @@ class JointSimNode(PolledInputs, Node):
         self._period_ns = 1e9 / self.core.step_rate
         self._republish_period = values['lockstep_republish_period']
         self._last_step_wall = time.monotonic()
-        self._warned = {}                      # topic -> monotonic time of its last warning
+        self.rejections = Rejections(THROTTLE_S)   # refused inputs per topic
         watch_parameters(self, schema, self.core.configure)
         # The two states go out as bytes (vsa_arm_control.wire), every input comes in raw.
         self.pub_joints = self.create_publisher(JointState, 'joint_states', 10)
@@ -113,6 +121,8 @@ class JointSimNode(PolledInputs, Node):
                                      lambda raw, t=topic, s=setter: self._on_array(t, s, raw),
                                      10, raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.writers = WriterWatch(self, {'motor_command': None, 'joint_states': 'own',
+                                          'motor_states': 'own'})
         if self.lockstep:
             self.create_timer(self._republish_period, self._on_idle)
         else:
@@ -131,9 +141,7 @@ class JointSimNode(PolledInputs, Node):
     def _warn(self, topic, text):
         # Throttled per topic: rclpy's own throttle is per call site, so one bad
         # topic would hide another's warnings.
-        now = time.monotonic()
-        if now - self._warned.get(topic, -math.inf) >= THROTTLE_S:
-            self._warned[topic] = now
+        if self.rejections.refuse(topic, text, time.monotonic()):
             self.get_logger().warning(f'{topic} rejected: {text}')
 
     # --- inputs --------------------------------------------------------------
@@ -141,8 +149,8 @@ class JointSimNode(PolledInputs, Node):
     def _on_command(self, raw: bytes):
         try:
             msg = read_joint_state(raw)
-            self.core.command(named_values(msg.name, msg.effort, MOTORS, field='effort'),
-                              time.monotonic())
+            self.core.command(named_values(msg.name, msg.effort, MOTORS, field='motor_command.effort'),
+                              time.monotonic(), msg.stamp_ns)
         except ValueError as err:
             self._warn('motor_command', err)
             return
@@ -188,6 +196,7 @@ class JointSimNode(PolledInputs, Node):
             sec, nanosec = stamp_parts(round(core.steps * self._period_ns))
         else:
             sec, nanosec = stamp_parts(clock_ns(self.get_clock()))
+        core.published(sec * 1_000_000_000 + nanosec)
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
         self.pub_joints.publish(

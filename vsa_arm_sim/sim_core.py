@@ -11,6 +11,10 @@ owns the Simulation and everything the node would otherwise decide:
   controllers whose clamp exceeds the limit, 1e308 is refused), external
   torque |tau| <= max_external_torque [N m] per joint, payload
   0 <= m <= max_payload [kg] per point mass;
+* command authority: given its stamp, a command is accepted only if it
+  answers one of the last motor states the node published (``published``;
+  vsa_arm_control.authority.CommandAuthority counts the refusals per motor);
+  a command naming no motor is refused;
 * commands merge by motor name; free-running, a motor whose last command is
   older than motor_command_timeout [s] gets zero torque (a disabled drive);
   lockstep, ``ready`` says when every motor has a command since the last step;
@@ -28,6 +32,7 @@ Times are arguments (``now``: a monotonic clock [s]); the simulated time is
 from dataclasses import dataclass
 import math
 
+from vsa_arm_control.authority import CommandAuthority
 from vsa_arm_control.parameters import Param, Schema
 from .integrator import Simulation
 from .plant import MOTORS, NO_PAYLOAD, STATE_NAMES, ArmPlant, ContactParams, EndStopParams, \
@@ -140,6 +145,7 @@ class SimCore:
         self.steps = 0                       # simulated time = steps / step_rate, never reset
         self.sim = Simulation(self._plant(values, NO_PAYLOAD), 1.0 / self.step_rate,
                               values['substeps'], self._initial(values), jit=jit)
+        self.authority = CommandAuthority(MOTORS)
         self._clear_inputs()
 
     # --- configuration ---------------------------------------------------------
@@ -171,13 +177,26 @@ class SimCore:
 
     # --- inputs ----------------------------------------------------------------
 
-    def command(self, efforts: dict, now: float):
-        """Motor torques {motor: tau_M [N m]} received at ``now`` [s]; ValueError out of range."""
+    def published(self, stamp_ns: int):
+        """The node published the present motor state stamped ``stamp_ns`` [ns]."""
+        self.authority.published(stamp_ns)
+
+    def command(self, efforts: dict, now: float, stamp_ns: int = None):
+        """Motor torques {motor: tau_M [N m]} received at ``now`` [s], answering the motor
+        state stamped ``stamp_ns`` (None: not judged); ValueError when out of range,
+        naming no motor or answering no recent state of ours."""
+        if not efforts:
+            raise ValueError('name: no motor named; expected a subset of '
+                             f'{", ".join(MOTORS)}')
         limit = self.values['max_motor_effort']
         bad = {m: v for m, v in efforts.items() if not abs(v) <= limit}
         if bad:
             raise ValueError(f'effort: {bad} outside [-{limit:g}, {limit:g}] N m '
                              f'(max_motor_effort)')
+        if stamp_ns is not None:
+            refused = self.authority.judge(list(efforts), stamp_ns)
+            if refused:
+                raise ValueError(refused)
         for name, effort in efforts.items():
             self._commands[name] = (float(effort), now)
         if self.lockstep:
@@ -279,4 +298,5 @@ class SimCore:
         """The initial state, no payload, external torque, commands or fault."""
         self.sim.set_payload(NO_PAYLOAD)
         self.sim.reset()
+        self.authority.clear()          # answers to states before the reset are refused
         self._clear_inputs()
