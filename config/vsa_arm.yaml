@@ -42,8 +42,10 @@
 /vsa_arm/decoupler:
   ros__parameters:
     joints: [shoulder, elbow]
-    update_rate: 500.0              # Hz
-    update_on_setpoint: true        # also update when a joint_setpoint arrives
+    update_rate: 500.0              # Hz, the loop rate (= joint_sim step_rate)
+    update_on_setpoint: true        # also update when a joint_setpoint arrives (node_clock only)
+    time_source: node_clock         # node_clock (timer) | joint_states (the plant's stamps)
+    joint_states_timeout: 0.1       # s, older joint_states are reported stale on /diagnostics
     setpoint_timeout: 0.0           # s without a joint_setpoint -> hold position (0 = latch)
     gravity_compensation: true      # feed the 2-link gravity torque forward
     inertia_feedforward: true       # feed M(q) q'' + Coriolis of the reference forward
@@ -76,7 +78,8 @@
     motor: shoulder_m1
     motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
-    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
+    first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
     gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
       p: 800.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
@@ -95,7 +98,8 @@
     motor: shoulder_m2
     motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
-    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
+    first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
     gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
       p: 800.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
@@ -114,7 +118,8 @@
     motor: elbow_m1
     motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
-    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
+    first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
     gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
       p: 800.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
@@ -133,7 +138,8 @@
     motor: elbow_m2
     motor_state_timeout: 0.1        # s without motor_states -> stop commanding (plant disables)
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
-    first_sample_dt: 0.001          # s, dt of the first sample after a (re)start
+    time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
+    first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
     gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
       p: 800.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
@@ -149,10 +155,13 @@
 
 /vsa_arm/joint_sim:
   ros__parameters:
-    step_rate: 1000.0               # Hz, simulation steps per second (each advances 1/step_rate s)
-    substeps: 1                     # RK4 sub-steps per step (4 for a stiff contact)
-    motor_command_timeout: 0.25     # s, older motor_command -> zero torque (free-running only)
+    step_rate: 500.0                # Hz, simulation steps per second (each advances 1/step_rate s);
+                                    #   the loop rate (vsa_arm_control.rates), the CAN bus maximum
+    substeps: 2                     # RK4 sub-steps per step: h = 1 ms (8 for a stiff contact)
+    motor_command_timeout: 0.25     # s of simulated time: a motor_command answering an older
+                                    #   state -> zero torque (free-running only)
     lockstep: false                 # true: step once per full set of motor commands
+    use_numba: false                # numba RK4 step: faster steps, ~1 s slower start
     lockstep_republish_period: 0.2  # s, lockstep: republish the unchanged state when stalled
     publish_clock: false            # publish /clock and stamp with simulated time
     initial:

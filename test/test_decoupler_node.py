@@ -7,7 +7,11 @@ stiffness is refused with a reason and nothing changes; NaN, wrong lengths,
 unknown names, setpoints beyond the joint limits (1e9 rad included) and absurd
 velocities are refused and the node keeps publishing; a setpoint moves the
 reference within the trajectory limits; the setpoint timeout holds; the
-installed params file loads through rcl.
+installed params file loads through rcl; /diagnostics names stale
+joint_states (ERROR) with the rate against update_rate, and reports the
+recovery; on the plant's time (time_source joint_states) it updates once per
+period of joint_states stamps, stamps its output with them, and answers a
+repeated stamp with its last output.
 """
 
 import math
@@ -16,6 +20,7 @@ import time
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -24,6 +29,7 @@ from vsa_arm_control.decoupler import FLAG_HOLDING, FLAG_STIFFNESS_ADJUSTED, STA
 from vsa_arm_control.decoupler_node import DecouplerNode
 from vsa_arm_control.equilibrium import decouple, stiffness_of_motors
 from vsa_arm_control.model import ArmParams, MOTORS
+from vsa_arm_control.rates import LOOP_RATE_HZ
 from vsa_arm_control.ros_common import joint_state
 from vsa_arm_bringup.testing import RosHarness
 
@@ -252,3 +258,53 @@ def test_read_only_joints_cannot_change(ros):
     ros.add(DecouplerNode, namespace='/vsa_arm')
     result = ros.set_parameters(NODE, {'joints': ['a', 'b']})[0]
     assert not result.successful
+
+
+def statuses(probe, name):
+    """The DiagnosticStatus entries of node ``name`` received on /diagnostics so far."""
+    arrays = probe.messages.get('/diagnostics', [])
+    return [s for a in arrays for s in a.status if s.name == name]
+
+
+def test_diagnostics_report_the_rate_and_name_stale_joint_states(ros):
+    bench = Bench(ros, overrides=overrides({'joint_states_timeout': 0.05}))
+    bench.probe.listen('/diagnostics', DiagnosticArray)
+    # one state only: it goes stale after 50 ms, and the node says so (ERROR, named)
+    def stale():
+        return [s for s in statuses(bench.probe, NODE) if s.level == DiagnosticStatus.ERROR]
+    found = ros.spin_until(stale, timeout=10.0)
+    assert found and 'joint_states stale' in found[-1].message
+    values = {kv.key: kv.value for kv in found[-1].values}
+    assert float(values['rate_nominal_hz']) == LOOP_RATE_HZ
+    assert values['stale_inputs'] == 'joint_states'
+    assert float(values['joint_states_age_s']) > 0.05
+    # states flowing again: back to OK, reported at once (not only once a second)
+    timer = bench.probe.create_timer(0.005, bench.publish_state)
+    assert ros.spin_until(lambda: statuses(bench.probe, NODE)[-1].level == DiagnosticStatus.OK,
+                          timeout=10.0)
+    timer.cancel()
+
+
+def test_on_the_plants_time_it_updates_once_per_period_of_stamps(ros):
+    bench = Bench(ros, publish_state=False, overrides=overrides(
+        {'time_source': 'joint_states', 'load_integral_time': 0.0}))
+    assert bench.node.timer is None                     # no timer: the stamps drive it
+    half = round(0.5e9 / LOOP_RATE_HZ)                  # states at twice the update rate
+    bench.ms.publish(joint_state(MOTORS, bench.theta, [0.0] * 4, [0.0] * 4))
+    assert ros.spin_until(lambda: bench.node.take_polled(bench.node._motor_states_sub) or
+                          bench.node.theta is not None, timeout=10.0)
+
+    def state(k):
+        sec, nanosec = divmod(k * half, 1_000_000_000)
+        msg = joint_state(['shoulder', 'elbow'], bench.q, [0.0, 0.0], [0.0, 0.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        bench.js.publish(msg)
+    for k in range(1, 9):
+        state(k)
+    assert ros.spin_until(lambda: len(bench.motor) == 4, timeout=10.0)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in bench.motor]
+    assert stamps == [k * half for k in (1, 3, 5, 7)]   # one update per period, at its stamp
+    state(7)                                            # a republished state: the same output
+    assert ros.spin_until(lambda: len(bench.motor) == 5, timeout=10.0)
+    assert bench.motor[-1].header.stamp == bench.motor[-2].header.stamp
+    assert list(bench.motor[-1].position) == list(bench.motor[-2].position)

@@ -1,12 +1,16 @@
 """Pins the closed loop end to end: the whole suite in-process, and as processes.
 
-In-process (SuiteHarness, what users' own integration tests do): for several
-feasible (q_d, K_d) on both joints with gravity compensation the arm settles
-with |q - q_d| <= 0.01 rad and joint_stiffness within 2 % of K_d; a stiffness
-change through the parameter service mid-motion is slewed, never a jump.
-As processes (vsa_arm_launch): an ArmClient in this process waits for the suite,
-sets stiffness, sends setpoints and sees the arm get there (and the decoupler
-report the stiffness); SIGINT stops every process, none left.
+In-process (SuiteHarness, what users' own integration tests do), in lockstep
+(real time is not the point here): for several feasible (q_d, K_d) on both
+joints with gravity compensation the arm settles with |q - q_d| <= 0.01 rad
+and joint_stiffness within 2 % of K_d; a stiffness change through the
+parameter service mid-motion is slewed, never a jump (durations in simulated
+time, the joint_states stamps). As processes (vsa_arm_launch --lockstep
+--layout two: control and plant processes on the simulator's clock, so a
+loaded machine slows the run instead of delaying the loop): an ArmClient in
+this process waits for the suite, sets stiffness, sends setpoints and sees
+the arm get there (and the decoupler report the stiffness); SIGINT stops
+every process, none left. The free-running default is test_launch.py's.
 """
 
 import os
@@ -28,7 +32,7 @@ CASES = [  # q_d [rad], K_d [N m/rad] for (shoulder, elbow)
 
 
 def test_suite_in_process_reaches_position_and_stiffness():
-    with SuiteHarness() as arm:
+    with SuiteHarness(lockstep=True) as arm:
         assert arm.spin_until(arm.positions, timeout=20.0), 'no joint_states'
         for q_d, k_d in CASES:
             results = arm.set_stiffness(shoulder=k_d[0], elbow=k_d[1])
@@ -45,18 +49,18 @@ def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
     overrides = {'decoupler': {'trajectory.max_velocity': [1.0, 3.0],
                                'trajectory.max_stiffness_rate': [rate_k, rate_k]}}
     n = len(STATUS_FIELDS)
-    with SuiteHarness(overrides=overrides) as arm:
+    with SuiteHarness(overrides=overrides, lockstep=True) as arm:
         assert arm.spin_until(arm.positions, timeout=20.0)
         assert arm.wait_until_at({'shoulder': 0.0, 'elbow': 0.0}, stiffness=(5.0, 5.0),
                                  timeout=20.0)
         arm.send_setpoint(shoulder=0.8)
-        samples = []                      # (wall time, |q - q_command|, actual K) shoulder
+        samples = []                      # (sim time, |q - q_command|, actual K) shoulder
 
         def record(until):
             def step():
                 if arm.status and arm.stiffness():
                     q_cmd = arm.status[-1].data[0]
-                    samples.append((time.monotonic(), abs(arm.positions()['shoulder'] - q_cmd),
+                    samples.append((arm.sim_time(), abs(arm.positions()['shoulder'] - q_cmd),
                                     arm.stiffness()[0]))
                 return until()
             return step
@@ -64,7 +68,7 @@ def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
         baseline = max(e for _, e, _ in samples)      # tracking error while moving, before
         changed_at = len(samples)
         assert arm.set_stiffness(shoulder=9.0)[0].successful          # mid-motion
-        assert arm.spin_until(record(lambda: arm.status[-1].data[2] == 9.0
+        assert arm.spin_until(record(lambda: arm.status[-1].data[2] == pytest.approx(9.0)
                                      and abs(arm.positions()['shoulder'] - 0.8) < 0.01),
                               timeout=20.0)
         after = samples[changed_at:]
@@ -76,7 +80,7 @@ def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
         t_hi = next(t for t, _, k in after if k > 8.5)
         assert t_hi - t_lo >= 0.5 * 3.0 / rate_k
         assert arm.wait_until_at({'shoulder': 0.8}, stiffness=(9.0, 5.0), timeout=20.0)
-        assert arm.status[-1].data[n + 2] == 5.0
+        assert arm.status[-1].data[n + 2] == pytest.approx(5.0)
 
 
 def _children(pid):
@@ -107,14 +111,15 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
         env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id),
                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         launcher = subprocess.Popen(
-            [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet'], env=env,
+            [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', '--lockstep',
+             '--layout', 'two'], env=env,
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         children = []
         try:
             arm = ros.client                   # an ArmClient on the harness' executor
             arm.wait_until_ready(timeout=60.0)   # bounds a failure only
             children = _children(launcher.pid)
-            assert len(children) == 6
+            assert len(children) == 2                    # control + plant
             result = arm.set_stiffness(shoulder=7.0, elbow=3.5)
             assert all(r.successful for r in result), [r.reason for r in result]
             arm.send_setpoint(shoulder=0.7, elbow=-0.3)
@@ -123,8 +128,9 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
                                      timeout=30.0), \
                 f'arm at {arm.positions()}, K {arm.stiffness()}'
             status = arm.spin_until(arm.decoupler_status, timeout=10.0)
-            assert status['shoulder']['stiffness_effective'] == pytest.approx(7.0)
-            assert status['elbow']['stiffness_effective'] == pytest.approx(3.5)
+            # (a stiffness the path needed is given back slowly: within the K tolerance)
+            assert status['shoulder']['stiffness_effective'] == pytest.approx(7.0, rel=0.02)
+            assert status['elbow']['stiffness_effective'] == pytest.approx(3.5, rel=0.02)
         finally:
             launcher.send_signal(signal.SIGINT)
             try:

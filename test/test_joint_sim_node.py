@@ -2,7 +2,7 @@
 
 Pins: every simulation step publishes joint_states, motor_states,
 joint_stiffness, spring_tension (and /clock), stamped exactly 1/step_rate
-apart; in lockstep, constant motor torques, an external torque and a payload
+apart, the first at one period (never 0, "unstamped"); in lockstep, constant motor torques, an external torque and a payload
 reproduce the offline plant run to rounding, and joint_sim/status reports the
 payload; commands merge by motor name, saturate, and time out to zero torque
 after motor_command_timeout; external_torque deflects the joint; bad input
@@ -10,7 +10,9 @@ after motor_command_timeout; external_torque deflects the joint; bad input
 every subscription are refused with a warning naming the topic while the
 last good input stays and the node keeps stepping; a diverging plant stops,
 reports ``fault`` and publishes the held state until ~/reset; ~/reset
-restores the initial state; runtime parameters are validated (bad values
+restores the initial state; a command answering a state older than
+motor_command_timeout is ignored with a warning; /diagnostics carries the
+step rate, the command ages and the fault; runtime parameters are validated (bad values
 rejected with a reason); contact_force appears when the contact is enabled;
 a stalled lockstep sim republishes its unchanged state; the installed params
 file's joint_sim section is exactly the schema's defaults.
@@ -21,6 +23,7 @@ import math
 import numpy as np
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
@@ -31,6 +34,7 @@ from std_srvs.srv import Trigger
 
 from vsa_arm_control import config
 from vsa_arm_control.model import ArmParams, MOTORS
+from vsa_arm_control.rates import LOOP_RATE_HZ, SIM_SUBSTEPS
 from vsa_arm_control.ros_common import float_array, joint_state
 from vsa_arm_sim.integrator import Simulation
 from vsa_arm_sim.joint_sim_node import STATUS_FIELDS, JointSimNode
@@ -41,6 +45,7 @@ from vsa_arm_sim.sim_core import JOINT_SIM_SCHEMA
 MALFORMED = b'\x00\x03\x00\x00' + b'\xff' * 40
 
 FQN = '/vsa_arm/joint_sim'
+PERIOD_NS = round(1e9 / LOOP_RATE_HZ)
 THETA0 = [0.7, 0.75, 0.6, 0.65]
 Q0 = [0.2, -0.1]
 
@@ -75,7 +80,8 @@ def test_publishes_every_output_every_step(ros):
     clock = probe.listen('/clock', Clock, depth=1000)
     assert ros.spin_until(lambda: len(got['joint_states']) >= 60 and len(clock) >= 60, 20.0)
     stamps = [stamp_ns(m) for m in got['joint_states']]
-    assert set(np.diff(stamps)) == {1_000_000}       # one message per 1 ms step, none skipped
+    assert set(np.diff(stamps)) == {PERIOD_NS}       # one message per step, none skipped
+    assert stamps[0] > 0 and stamps[0] % PERIOD_NS == 0
     assert [m.name for m in got['motor_states'][:1]] == [list(MOTORS)]
     assert list(got['joint_states'][0].name) == ['shoulder', 'elbow']
     for topic in ('motor_states', 'joint_stiffness', 'spring_tension'):
@@ -87,6 +93,7 @@ def test_publishes_every_output_every_step(ros):
 
 def test_lockstep_matches_offline_plant(ros):
     """Four 'drives' answer each motor_states with one command each; 200 steps."""
+    last = 201 * PERIOD_NS             # the initial state is at one period
     torques = {'shoulder_m1': 0.9, 'shoulder_m2': 0.4, 'elbow_m1': -0.3, 'elbow_m2': 7.5}
     external = (0.05, -0.02)
     sim_node = start(ros, lockstep=True, substeps=2)
@@ -106,7 +113,7 @@ def test_lockstep_matches_offline_plant(ros):
 
     def answer(msg):
         stamp = stamp_ns(msg)
-        if stamp in answered or stamp >= 200_000_000:   # a repeat, or done
+        if stamp in answered or stamp >= last:   # a repeat, or done
             return
         answered.add(stamp)
         for m, pub in pubs.items():
@@ -117,7 +124,7 @@ def test_lockstep_matches_offline_plant(ros):
     probe.create_subscription(JointState, 'motor_states', answer, 100)
 
     def done():
-        return got['joint_states'] and stamp_ns(got['joint_states'][-1]) == 200_000_000
+        return got['joint_states'] and stamp_ns(got['joint_states'][-1]) == last
 
     assert ros.spin_until(done, 60.0), (len(answered), sim_node.core.steps)
     # The diagnostics go out only once the sim has seen their subscription (its
@@ -125,9 +132,9 @@ def test_lockstep_matches_offline_plant(ros):
     # (the stalled sim republishes its final state).
     counts = {t: len(got[t]) for t in ('spring_tension', 'joint_stiffness', 'joint_sim/status')}
     assert ros.spin_until(lambda: all(len(got[t]) > n for t, n in counts.items()), 10.0)
-    assert stamp_ns(got['motor_states'][-1]) == 200_000_000
+    assert stamp_ns(got['motor_states'][-1]) == last
 
-    offline = Simulation(ArmPlant(ArmParams(), payload=payload), 1e-3, 2,
+    offline = Simulation(ArmPlant(ArmParams(), payload=payload), 1.0 / LOOP_RATE_HZ, 2,
                          initial_state(Q0, THETA0))
     x = offline.run(tuple(torques[m] for m in MOTORS) + external, 200)
     joints, motors = got['joint_states'][-1], got['motor_states'][-1]
@@ -224,7 +231,7 @@ def test_malformed_bytes_on_every_input_are_dropped_and_the_node_steps_on(ros, l
     if lockstep:      # a full set of commands after the malformed one: one step
         pubs['motor_command'].publish(joint_state(list(MOTORS), effort=[0.1] * 4))
         assert ros.spin_until(lambda: got['joint_states']
-                              and stamp_ns(got['joint_states'][-1]) == 1_000_000, 10.0)
+                              and stamp_ns(got['joint_states'][-1]) == 2 * PERIOD_NS, 10.0)
     else:
         n = len(got['joint_states'])
         assert ros.spin_until(lambda: len(got['joint_states']) > n + 20, 10.0)  # still stepping
@@ -238,8 +245,12 @@ def test_divergence_stops_the_plant_until_reset(ros):
     probe = ros.probe()
     logs = rosout(probe)
     got = listen_all(probe)
+    probe.listen('/diagnostics', DiagnosticArray)
     assert ros.spin_until(lambda: node.fault, 10.0)
     assert 'plant stopped' in node.fault
+    assert ros.spin_until(lambda: any(s.level == DiagnosticStatus.ERROR and
+                                      s.message.startswith('plant stopped')
+                                      for s in sim_statuses(probe)), 10.0)
     n = len(got['joint_states'])
     assert ros.spin_until(lambda: len(got['joint_states']) > n + 10, 10.0)   # still publishing
     for msg in list(got['joint_states'])[-5:]:
@@ -315,8 +326,8 @@ def test_runtime_parameters_are_validated(ros):
         result = ros.set_parameters(FQN, {name: value})[0]
         assert not result.successful, name
         assert name in result.reason or 'range' in result.reason, result.reason
-    assert ros.get_parameters(FQN, ['substeps'])['substeps'] == 1
-    read_only = ros.set_parameters(FQN, {'step_rate': 500.0})[0]
+    assert ros.get_parameters(FQN, ['substeps'])['substeps'] == SIM_SUBSTEPS
+    read_only = ros.set_parameters(FQN, {'step_rate': 1000.0})[0]
     assert not read_only.successful
     ok = ros.set_parameters(FQN, {'substeps': 4, 'contact.enabled': True,
                                   'contact.height': -0.3})
@@ -331,14 +342,14 @@ def test_lockstep_republishes_when_stalled(ros):
     probe = ros.probe()
     got = listen_all(probe)
     assert ros.spin_until(lambda: len(got['motor_states']) >= 3, 10.0)
-    assert {stamp_ns(m) for m in got['motor_states']} == {0}   # no command, no step
+    assert {stamp_ns(m) for m in got['motor_states']} == {PERIOD_NS}   # no command, no step
     # an incomplete set of commands does not step either
     command(probe, ros, {'shoulder_m1': 1.0, 'shoulder_m2': 1.0, 'elbow_m1': 1.0})
     n = len(got['motor_states'])
     assert ros.spin_until(lambda: len(got['motor_states']) >= n + 2, 10.0)
-    assert {stamp_ns(m) for m in got['motor_states']} == {0}
+    assert {stamp_ns(m) for m in got['motor_states']} == {PERIOD_NS}
     command(probe, ros, {'elbow_m2': 1.0})
-    assert ros.spin_until(lambda: stamp_ns(got['motor_states'][-1]) == 1_000_000, 10.0)
+    assert ros.spin_until(lambda: stamp_ns(got['motor_states'][-1]) == 2 * PERIOD_NS, 10.0)
 
 
 def test_installed_params_file_section_is_the_schema_defaults():
@@ -358,3 +369,37 @@ def test_installed_params_file_section_is_the_schema_defaults():
 def test_node_name(ros, name):
     node = start(ros)
     assert node.get_name() == name and node.get_namespace() == '/vsa_arm'
+
+
+def sim_statuses(probe):
+    return [s for a in probe.messages.get('/diagnostics', []) for s in a.status if s.name == FQN]
+
+
+def test_a_command_answering_an_old_state_is_ignored_and_ages_are_diagnosed(ros):
+    node = start(ros, motor_command_timeout=0.2)          # 100 states at 500 Hz
+    probe = ros.probe()
+    logs = rosout(probe)
+    got = listen_all(probe)
+    probe.listen('/diagnostics', DiagnosticArray)
+    pub = probe.publisher('motor_command', JointState)
+    ros.wait_for_subscribers(pub)
+    assert ros.spin_until(lambda: len(got['motor_states']) > 200, 20.0)
+    assert ros.spin_until(lambda: any(s.level == DiagnosticStatus.WARN and 'waiting for '
+                                      'shoulder_m1' in s.message for s in sim_statuses(probe)))
+    old = got['motor_states'][-160].header.stamp                # 160 states ago: stale
+    pub.publish(joint_state(['shoulder_m1'], effort=[2.0], stamp=old))
+    assert ros.spin_until(lambda: any('answer a motor state older than' in m.msg for m in logs))
+    assert node.core.applied[0] == 0.0
+    fresh = got['motor_states'][-1].header.stamp                # the newest we have
+    pub.publish(joint_state(['shoulder_m1'], effort=[2.0], stamp=fresh))
+    assert ros.spin_until(lambda: list(probe.latest('motor_states').effort)[0] == 2.0)
+    # no further command: after 0.2 s of simulated time it is stale, and named
+    errors = ros.spin_until(lambda: [s for s in sim_statuses(probe)
+                                     if s.level == DiagnosticStatus.ERROR], 20.0)
+    assert errors and 'shoulder_m1 stale' in errors[-1].message
+    values = {kv.key: kv.value for kv in errors[-1].values}
+    assert float(values['rate_nominal_hz']) == LOOP_RATE_HZ
+    assert float(values['shoulder_m1_age_s']) > 0.2 and values['shoulder_m2_age_s'] == ''
+    assert 'shoulder_m1' in values['stale_inputs'].split(',')
+    assert float(values['real_time_factor']) > 0.0 and values['fault'] == ''
+    assert list(probe.latest('motor_states').effort)[0] == 0.0

@@ -10,7 +10,10 @@ Pins:
   why and how to pick another domain or namespace, and leaves the first one
   running; one next to a suite that no launcher runs (nodes in this process)
   refuses too, naming the nodes it saw; another namespace starts;
-- a node that dies is named with its signal, and the suite stops with exit 1;
+- the default layout is two processes, control (decoupler and the PIDs) and
+  plant (joint_sim);
+- a process that dies is named with its signal and its nodes, and the suite
+  stops with exit 1;
 - the stall hook applies the same policy (restart, or stop with exit 1).
 The launched suite is shared by the tests of this module; the last one kills
 a node of it.
@@ -27,7 +30,7 @@ import time
 import pytest
 
 from vsa_arm_bringup.client import ArmClient
-from vsa_arm_bringup.suite import NodeSpec, suite
+from vsa_arm_bringup.suite import NodeSpec, process_groups, suite
 from vsa_arm_bringup.supervise import ProcessSuite
 from vsa_arm_bringup.testing import reserved_domain
 from vsa_arm_control.config import find_params_file
@@ -88,9 +91,16 @@ def launched():
 def test_an_empty_discovery_range_reaches_every_node_as_localhost(launched):
     proc, _env, _arm, _log = launched
     nodes = children(proc.pid)
-    assert len(nodes) == len(suite())
+    assert len(nodes) == len(process_groups()) == 2
     for pid in nodes:
         assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in proc_file(pid, 'environ')
+
+
+def test_the_default_layout_is_a_control_and_a_plant_process(launched):
+    proc, _env, _arm, _log = launched
+    node_args = {tuple(a.split('=')[0] for a in proc_file(pid, 'cmdline') if '=vsa_arm_' in a)
+                 for pid in children(proc.pid)}
+    assert node_args == {tuple(s.name for s in suite()[:5]), ('joint_sim',)}
 
 
 def test_nodes_and_topics_are_complete_under_cpu_load(launched):
@@ -159,8 +169,8 @@ def test_a_launcher_next_to_nodes_of_a_suite_names_them(ros):
 def test_the_stall_hook_restarts_or_stops_by_policy(capsys):
     spec = NodeSpec('shoulder_m1_pid', 'vsa_arm_control.motor_pid_node', 'MotorPidNode',
                     {'motor': 'shoulder_m1'})
-    running = ProcessSuite([spec], '/stall_test', str(find_params_file()), on_exit='restart',
-                           max_restarts=1, stop_timeout=5.0)
+    running = ProcessSuite({spec.name: [spec]}, '/stall_test', str(find_params_file()),
+                           on_exit='restart', max_restarts=1, stop_timeout=5.0)
     try:
         running.start()
         first = running.procs[spec.name]
@@ -175,15 +185,16 @@ def test_the_stall_hook_restarts_or_stops_by_policy(capsys):
     assert 'shoulder_m1_pid stalled: no motor_states for 0.1 s; stopping the suite' in err
 
 
-def test_the_launcher_names_a_node_that_died_and_stops(launched):
+def test_the_launcher_names_a_process_that_died_and_stops(launched):
     proc, _env, _arm, log = launched
-    victim = next(pid for pid in children(proc.pid)
-                  if '__node:=shoulder_m1_pid' in proc_file(pid, 'cmdline'))
+    victim = next(pid for pid in children(proc.pid) if any(
+        a.startswith('shoulder_m1_pid=') for a in proc_file(pid, 'cmdline')))
     others = [pid for pid in children(proc.pid) if pid != victim]
     os.kill(victim, signal.SIGKILL)
     assert proc.wait(timeout=WAIT) == 1
     log.seek(0)
-    assert 'shoulder_m1_pid was killed by SIGKILL; stopping the suite' in log.read()
+    assert ('process control (decoupler, shoulder_m1_pid, shoulder_m2_pid, elbow_m1_pid, '
+            'elbow_m2_pid) was killed by SIGKILL; stopping the suite') in log.read()
     end = time.monotonic() + 10.0
     while time.monotonic() < end and any(os.path.exists(f'/proc/{p}') for p in others):
         time.sleep(0.05)

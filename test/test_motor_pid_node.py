@@ -5,11 +5,13 @@ setpoint/state samples (dt from the motor_states stamps, the setpoint's effort
 as feed-forward torque), and ~/pid_state carries its terms in PID_STATE_FIELDS
 order; gains changed through the parameter service take effect mid-run; a bad
 gain set is rejected with a reason and nothing changes (also atomically, as a
-whole); zero torque before the first setpoint; stale motor state -> no more
+whole); no command at all before the first setpoint; on the plant's time
+(time_source motor_states) the timeouts count in state stamps, not wall time; stale motor state -> no more
 commands, then a bumpless restart (integral kept); stale setpoint -> hold the
 last setpoint without velocity feed-forward; bad input is rejected and the
 last good input stays; the setpoint is polled: the state that follows a new
-setpoint takes it. The rules themselves: test_motor_control.py.
+setpoint takes it; /diagnostics counts the answered states and names a stale
+motor_states (ERROR). The rules themselves: test_motor_control.py.
 
 Lockstep, no timing assertions: each state carries a unique stamp and the
 test waits for the command stamped with it.
@@ -19,6 +21,7 @@ import math
 
 from numpy.testing import assert_allclose
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -28,13 +31,15 @@ from std_msgs.msg import Float64MultiArray
 from vsa_arm_control import motor_pid_node
 from vsa_arm_control.motor_pid_node import PID_STATE_FIELDS, MotorPidNode
 from vsa_arm_control.pid import Gains, Pid, gains_with
+from vsa_arm_control.rates import LOOP_PERIOD_S
 from vsa_arm_control.ros_common import joint_state
 
 MOTORS = ['shoulder_m1', 'shoulder_m2', 'elbow_m1', 'elbow_m2']
 MOTOR = 'elbow_m1'                      # not the default, so the name is really used
 NODE = f'/vsa_arm/{MOTOR}_pid'
 T0_NS = 1_000_000_000_000             # 1000 s: a clearly non-zero stamp
-DT_NS = 1_000_000                     # 1 ms, the sim's step
+DT = LOOP_PERIOD_S                    # s, the sim's step (first_sample_dt's default)
+DT_NS = round(DT * 1e9)
 
 
 class Rig:
@@ -119,7 +124,9 @@ TRAJECTORY = [(0.00, 0.0), (0.01, 0.5), (0.03, 1.0), (0.06, 1.2), (0.08, 0.6),
 def test_commands_match_the_pure_pid_and_gains_change_mid_run(ros):
     rig = Rig(ros)
     mirror = Pid(Gains())
-    assert rig.send_state(0.0, 0.0) == 0.0           # no setpoint yet: zero torque
+    rig.send_state(0.0, 0.0, wait=False)            # no setpoint yet: no command at all
+    assert ros.spin_until(lambda: rig.node.health.core.cycles == 1)     # it was handled
+    unanswered = rig.stamp(rig.k)
     rig.send_setpoint(0.2, 0.4)
     dt = DT_NS * 1e-9
     for n, (theta, theta_dot) in enumerate(TRAJECTORY):
@@ -127,6 +134,8 @@ def test_commands_match_the_pure_pid_and_gains_change_mid_run(ros):
         assert_allclose(rig.send_state(theta, theta_dot), expected, rtol=1e-12, atol=1e-12)
     state = rig.wait_pid_state(list(mirror.terms))
     assert len(state) == len(PID_STATE_FIELDS)
+    # commands come in order: one for the first state would have come before these
+    assert unanswered not in [(m.header.stamp.sec, m.header.stamp.nanosec) for m in rig.commands]
 
     results = ros.set_parameters(NODE, {'gains.p': 80.0, 'gains.d': 3.0,
                                         'gains.antiwindup_strategy': 'back_calculation'})
@@ -158,7 +167,7 @@ def test_bad_gains_are_rejected_and_nothing_changes(ros, changes, reason):
     assert ros.get_parameters(NODE, names) == before
     assert rig.node.control.pid.gains == Gains()
     rig.send_setpoint(0.1)
-    assert_allclose(rig.send_state(0.0, 0.0), Pid(Gains()).update(0.1, 0.0, 1e-3, 0.0, 0.0),
+    assert_allclose(rig.send_state(0.0, 0.0), Pid(Gains()).update(0.1, 0.0, DT, 0.0, 0.0),
                     rtol=1e-12)
 
 
@@ -197,7 +206,7 @@ def test_stale_state_stops_commanding_then_restarts_bumplessly(ros):
     rig.send_setpoint(0.01)                           # p e = 8 N m: saturated, no i
     mirror = Pid(Gains())
     for _ in range(3):
-        assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, 1e-3, 0.0, 0.0),
+        assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, DT, 0.0, 0.0),
                         rtol=1e-12)
     i_term = rig.node.control.pid.i_term
     assert i_term > 0.0
@@ -212,7 +221,7 @@ def test_stale_state_stops_commanding_then_restarts_bumplessly(ros):
     assert rig.node.control.pid.i_term == i_term      # the integral is kept
     # fresh state again: derivative memory and dt restart (nominal first dt)
     mirror.reset(save_i_term=True)
-    assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, 1e-3, 0.0, 0.0),
+    assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, DT, 0.0, 0.0),
                     rtol=1e-12)
 
 
@@ -220,7 +229,7 @@ def test_setpoint_effort_is_fed_forward(ros):
     rig = Rig(ros)
     rig.send_setpoint(0.2, 0.1, effort=1.25)
     mirror = Pid(Gains())
-    expected = mirror.update(0.2, 0.199, 1e-3, 0.1, 0.0, 1.25)
+    expected = mirror.update(0.2, 0.199, DT, 0.1, 0.0, 1.25)
     assert_allclose(rig.send_state(0.199, 0.0), expected, rtol=1e-12)
     state = dict(zip(PID_STATE_FIELDS, rig.wait_pid_state(list(mirror.terms))))
     assert state['feedforward'] == pytest.approx(Gains().velocity_feedforward * 0.1 + 1.25)
@@ -233,7 +242,7 @@ def test_stale_setpoint_holds_the_last_setpoint_without_feedforward(ros):
     start = clock.now()
     # let the setpoint age past the timeout (a lower bound, not a timed assertion)
     assert ros.spin_until(lambda: (clock.now() - start).nanoseconds > 0.1e9)
-    expected = Pid(Gains()).update(0.3, 0.1, 1e-3, 0.0, 0.0)     # theta_dot_d dropped
+    expected = Pid(Gains()).update(0.3, 0.1, DT, 0.0, 0.0)     # theta_dot_d dropped
     assert_allclose(rig.send_state(0.1, 0.0), expected, rtol=1e-12)
     assert expected != 0.0
 
@@ -251,7 +260,7 @@ def test_a_new_setpoint_is_taken_by_the_next_state_not_only_by_the_watchdog(ros,
     # delivered to the probe: the same writer has delivered it to the node's reader
     assert ros.spin_until(lambda: len(seen) == 1)
     assert rig.node.control.setpoint_value is None    # waiting in the reader, not taken yet
-    expected = Pid(Gains()).update(0.3, 0.0, 1e-3, 0.0, 0.0)
+    expected = Pid(Gains()).update(0.3, 0.0, DT, 0.0, 0.0)
     assert_allclose(rig.send_state(0.0, 0.0), expected, rtol=1e-12)
     assert rig.node.control.setpoint_value == (0.3, 0.0, 0.0)
 
@@ -267,7 +276,7 @@ def test_bad_input_is_rejected_and_the_last_good_input_stays(ros, topic, bad):
     rig = Rig(ros)
     rig.send_setpoint(0.2)
     mirror = Pid(Gains())
-    assert_allclose(rig.send_state(0.05, 0.0), mirror.update(0.2, 0.05, 1e-3, 0.0, 0.0),
+    assert_allclose(rig.send_state(0.05, 0.0), mirror.update(0.2, 0.05, DT, 0.0, 0.0),
                     rtol=1e-12)
     if topic == 'motor_states':
         rig.send_state(bad.get('theta', 0.5), 0.0, names=bad.get('names', MOTORS), wait=False)
@@ -280,7 +289,7 @@ def test_bad_input_is_rejected_and_the_last_good_input_stays(ros, topic, bad):
     assert rig.node.control.setpoint_value == (0.2, 0.0, 0.0)
     # the bad state produced no command; the next good one continues the same PID
     # (its dt spans the rejected sample: two steps of the stamps)
-    dt = 2e-3 if topic == 'motor_states' else 1e-3
+    dt = 2 * DT if topic == 'motor_states' else DT
     assert_allclose(rig.send_state(0.06, 0.0), mirror.update(0.2, 0.06, dt, 0.0, 0.0),
                     rtol=1e-12)
 
@@ -290,3 +299,40 @@ def test_motor_parameter_is_read_only(ros):
     results = ros.set_parameters(NODE, {'motor': 'shoulder_m1'})
     assert not results[0].successful
     assert rig.node.motor == MOTOR
+
+
+def test_diagnostics_count_answers_and_name_a_stale_state(ros):
+    rig = Rig(ros, motor_state_timeout=0.05)
+    diagnostics = rig.probe.listen('/diagnostics', DiagnosticArray)
+
+    def mine():
+        return [s for a in diagnostics for s in a.status if s.name == NODE]
+    rig.send_setpoint(0.01)
+    for _ in range(5):
+        rig.send_state(0.009, 0.0)
+    errors = ros.spin_until(lambda: [s for s in mine() if s.level == DiagnosticStatus.ERROR])
+    assert errors and 'motor_states stale' in errors[-1].message
+    values = {kv.key: kv.value for kv in errors[-1].values}
+    assert values['stale_inputs'] == 'motor_states'
+    assert float(values['rate_nominal_hz']) == pytest.approx(1.0 / DT)
+    assert int(values['cycles_total']) == 5
+
+
+def test_on_the_plants_time_timeouts_count_in_state_stamps(ros):
+    rig = Rig(ros, time_source='motor_states', motor_state_timeout=0.01,
+              motor_setpoint_timeout=2.5 * DT)
+    mirror = Pid(Gains())
+    rig.send_state(0.009, 0.0, wait=False)          # the plant's time starts here
+    assert ros.spin_until(lambda: rig.node.health.core.cycles == 1)
+    rig.send_setpoint(0.01, 0.5)                      # taken at that state's stamp
+    assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, DT, 0.5, 0.0),
+                    rtol=1e-12)
+    ros.spin_for(0.1)                                 # 10 x motor_state_timeout of wall time
+    assert rig.node.health.core.stale(rig.node.health.now()) == []
+    # dt from the stamps, no restart: the watchdog saw no stale state (the plant's time
+    # stood still); the setpoint is 2 steps old: still fresh, its velocity fed forward
+    assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, DT, 0.5, 0.0),
+                    rtol=1e-12)
+    # 3 steps old (> 2.5 DT): held, without velocity
+    assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, DT, 0.0, 0.0),
+                    rtol=1e-12)

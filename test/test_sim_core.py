@@ -3,8 +3,11 @@
 Pins: the schema's defaults are valid and the model-dependent checks refuse an
 initial pose beyond the end stops, end stops too stiff for the RK4 step
 (unless more substeps make it fit) and a max_motor_effort below the motor
-limit; commands merge by motor name and time out to zero torque; lockstep
-readiness needs every motor since the last step; every numeric input outside
+limit; commands merge by motor name and time out to zero torque once the
+state they answer is more than motor_command_timeout * step_rate states old
+(counted in published states: no step, no ageing; an answer to an older or
+unknown state is ignored); lockstep readiness needs every motor to answer
+the newest state; the simulated time starts at one period; every numeric input outside
 its documented range (or non-finite) is refused by a ValueError naming the
 field while the last good value stays; a payload takes effect at the next
 step; a non-finite or absurd state stops the plant: the step is undone, the
@@ -21,6 +24,8 @@ import pytest
 from vsa_arm_control.model import ArmParams
 from vsa_arm_sim.integrator import Simulation
 from vsa_arm_sim.plant import ArmPlant, initial_state
+from vsa_arm_control.rates import LOOP_RATE_HZ, SIM_SUBSTEPS
+from vsa_arm_sim.plant_params import stop_frequency_steps
 from vsa_arm_sim.sim_core import FAULT_LIMITS, JOINT_SIM_SCHEMA, SimCore, sim_schema
 
 P = ArmParams()
@@ -49,30 +54,56 @@ def test_schema_defaults_and_model_checks():
     assert any(r.startswith('max_motor_effort') for r in schema.validate(bad))
     stiff = dict(JOINT_SIM_SCHEMA.defaults(), **{'end_stops.stiffness': [1e4, 3e3]})
     assert any(r.startswith('end_stops.stiffness') and 'substeps' in r
-               for r in schema.validate(stiff))       # elbow: omega dt = 1.17 > 1
-    assert schema.validate(dict(stiff, substeps=2)) == []
+               for r in schema.validate(stiff))       # elbow: omega h = 1.17 > 1 at h = 1 ms
+    assert schema.validate(dict(stiff, substeps=2 * SIM_SUBSTEPS)) == []   # h = 0.5 ms
+    h = 1.0 / (LOOP_RATE_HZ * SIM_SUBSTEPS)        # the defaults keep the stops below 1
+    assert max(stop_frequency_steps(P, JOINT_SIM_SCHEMA['end_stops.stiffness'].default, h)) < 1
     assert JOINT_SIM_SCHEMA['substeps'].problem(0)
     assert 'step_rate' in JOINT_SIM_SCHEMA and 'motor_command_timeout' in JOINT_SIM_SCHEMA
 
 
-def test_commands_merge_and_time_out():
-    c = core(motor_command_timeout=0.05)
-    c.command({'shoulder_m1': 1.5}, now=10.0)
-    c.command({'elbow_m2': -50.0}, now=10.02)
-    assert c.step(10.03) and c.applied == (1.5, 0.0, 0.0, -6.0)     # saturated at 6 N m
-    assert c.step(10.06) and c.applied == (0.0, 0.0, 0.0, -6.0)     # shoulder_m1 too old
-    assert c.step(10.08) and c.applied == (0.0, 0.0, 0.0, 0.0)
-    assert c.steps == 3
+def stepped(c, n=1):
+    """n steps, each state published as the node does (stamped with the simulated time)."""
+    for _ in range(n):
+        assert c.step()
+        c.published(c.time_ns)
+    return c.applied
 
 
-def test_lockstep_ready_needs_every_motor_since_the_last_step():
+def test_commands_merge_and_time_out_in_states_not_wall_time():
+    c = core(motor_command_timeout=3.0 / LOOP_RATE_HZ)       # 3 states
+    assert c.command_window == 3
+    period = round(1e9 / LOOP_RATE_HZ)
+    c.published(c.time_ns)
+    assert c.time_ns == period                                # never 0 (= unstamped)
+    first = c.time_ns
+    assert c.command({'shoulder_m1': 1.5}, first) == 0        # answers state 0
+    assert stepped(c) == (1.5, 0.0, 0.0, 0.0)
+    assert c.command({'elbow_m2': -50.0}, c.time_ns) == 1     # answers state 1
+    assert stepped(c, 2) == (1.5, 0.0, 0.0, -6.0)             # saturated at 6 N m
+    assert stepped(c) == (0.0, 0.0, 0.0, -6.0)                # state 0 is 3 states old now
+    assert stepped(c) == (0.0,) * 4
+    assert c.command({'shoulder_m1': 1.0}, first) is None     # too old: ignored
+    assert c.command({'shoulder_m1': 1.0}, 12345) is None     # a stamp never published
+    assert c.command({'elbow_m1': 0.5}) == c.state_index      # unstamped: the newest
+    assert stepped(c) == (0.0, 0.0, 0.5, 0.0)
+    # However long the wall time between steps: ages count states only.
+    c.published(c.time_ns)                                    # a repeat is the same state
+    assert c.state_index == 6 and c.steps == 6
+
+
+def test_lockstep_ready_needs_every_motor_to_answer_the_newest_state():
     c = core(lockstep=True)
-    c.command({'shoulder_m1': 1.0, 'shoulder_m2': 1.0, 'elbow_m1': 1.0}, now=0.0)
+    c.published(c.time_ns)
+    c.command({'shoulder_m1': 1.0, 'shoulder_m2': 1.0, 'elbow_m1': 1.0}, c.time_ns)
     assert not c.ready
-    c.command({'elbow_m2': 1.0, 'shoulder_m1': 2.0}, now=100.0)    # no timeout in lockstep
+    c.command({'elbow_m2': 1.0, 'shoulder_m1': 2.0}, c.time_ns)
     assert c.ready
-    assert c.step(500.0) and c.applied == (2.0, 1.0, 1.0, 1.0)
+    old = c.time_ns
+    assert stepped(c) == (2.0, 1.0, 1.0, 1.0)
     assert not c.ready
+    c.command({m: 3.0 for m in ('shoulder_m1', 'shoulder_m2', 'elbow_m1', 'elbow_m2')}, old)
+    assert not c.ready                    # an answer to the previous state does not count
 
 
 @pytest.mark.parametrize('setter, good, bad, field', [
@@ -87,24 +118,25 @@ def test_lockstep_ready_needs_every_motor_since_the_last_step():
 ])
 def test_inputs_outside_their_range_are_refused(setter, good, bad, field):
     c = core()
-    args = (0.0,) if setter == 'command' else ()
-    getattr(c, setter)(good, *args)
+    c.published(c.time_ns)
+    getattr(c, setter)(good)
     before = (dict(c._commands), c.external, c.sim.plant.payload)
     with pytest.raises(ValueError, match=field):
-        getattr(c, setter)(bad, *args)
+        getattr(c, setter)(bad)
     assert (dict(c._commands), c.external, c.sim.plant.payload) == before
 
 
 def test_payload_and_external_torque_take_effect_at_the_next_step():
     c = core(lockstep=True, substeps=2)
-    offline = Simulation(ArmPlant(P, payload=(0.3, 0.5)), 1e-3, 2, initial_state(Q0, THETA0),
-                         jit=False)
+    offline = Simulation(ArmPlant(P, payload=(0.3, 0.5)), 1.0 / LOOP_RATE_HZ, 2,
+                         initial_state(Q0, THETA0), jit=False)
     c.set_payload((0.3, 0.5))
     c.set_external_torque((0.1, -0.05))
     torques = {'shoulder_m1': 0.9, 'shoulder_m2': 0.4, 'elbow_m1': -0.3, 'elbow_m2': 0.5}
+    c.published(c.time_ns)
     for _ in range(50):
-        c.command(torques, 0.0)
-        c.step(0.0)
+        c.command(torques)
+        stepped(c)
     x = offline.run((0.9, 0.4, -0.3, 0.5, 0.1, -0.05), 50)
     assert c.state == x
 
@@ -113,10 +145,10 @@ def fault_by_a_runaway_motor():
     """shoulder_m1 unwinds at full torque: its tendon goes slack, the motor spins past -100 rad."""
     c = core(lockstep=True)
     for n in range(3000):
-        c.command({'shoulder_m1': -6.0, 'shoulder_m2': 0.0, 'elbow_m1': 0.0, 'elbow_m2': 0.0},
-                  0.0)
-        if not c.step(0.0):
+        c.command({'shoulder_m1': -6.0, 'shoulder_m2': 0.0, 'elbow_m1': 0.0, 'elbow_m2': 0.0})
+        if not c.step():
             return c, n
+        c.published(c.time_ns)
     raise AssertionError('no fault')
 
 
@@ -128,20 +160,20 @@ def test_absurd_state_stops_the_plant_and_holds_the_last_good_state():
     assert c.state == held[0:2] + (0.0, 0.0) + held[4:8] + (0.0,) * 4
     assert c.applied == (0.0,) * 4
     steps = c.steps
-    c.command({'shoulder_m1': 6.0}, 0.0)
-    assert not c.step(0.0) and c.sim.x == held and c.steps == steps + 1   # time runs on
+    c.command({'shoulder_m1': 6.0})
+    assert not c.step() and c.sim.x == held and c.steps == steps + 1   # time runs on
     c.configure(dict(c.values, substeps=2), {'substeps'})
     assert c.fault                                                       # only reset clears
     c.reset()
     assert c.fault == '' and c.state == initial_state(Q0, THETA0) and c.applied == (0.0,) * 4
-    assert c.step(0.0)
+    assert c.step()
 
 
 def test_non_finite_state_stops_the_plant():
     """A floor 1e9 N/m stiff 0.18 m above the tip: the first step blows up."""
     c = core(**{'initial.joint_positions': [0.5, 0.0], 'contact.enabled': True,
                 'contact.height': -0.3, 'contact.stiffness': 1e9})
-    assert not c.step(0.0)
+    assert not c.step()
     assert 'non-finite' in c.fault or 'absurd' in c.fault
     assert c.sim.x == initial_state((0.5, 0.0), THETA0)
 
@@ -150,11 +182,12 @@ def test_reset_clears_inputs_and_payload():
     c = core()
     c.set_payload((1.0, 1.0))
     c.set_external_torque((0.3, 0.3))
-    c.command({'elbow_m1': 2.0}, 0.0)
-    c.step(0.0)
+    c.published(c.time_ns)
+    c.command({'elbow_m1': 2.0})
+    c.step()
     c.reset()
     assert c.sim.plant.payload == (0.0, 0.0) and c.external == (0.0, 0.0)
-    c.step(0.0)
+    c.step()
     assert c.applied == (0.0,) * 4
 
 
@@ -162,7 +195,7 @@ def test_configure_swaps_contact_and_stops_keeping_state_and_payload():
     c = core()
     c.set_payload((0.2, 0.1))
     for _ in range(5):
-        c.step(0.0)
+        c.step()
     x = c.sim.x
     new = dict(c.values, **{'contact.enabled': True, 'end_stops.margin': 0.3})
     c.configure(new, {'contact.enabled', 'end_stops.margin'})

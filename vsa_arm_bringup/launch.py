@@ -3,19 +3,34 @@
     vsa_arm_launch                      # decoupler, 4 x motor_pid, joint_sim in /vsa_arm
     vsa_arm_launch --demo               # ... and move the arm through a few poses
     vsa_arm_launch --single-process     # all nodes in one process, one executor
+    vsa_arm_launch --lockstep           # on the simulator's clock, as fast as it goes
     vsa_arm_launch --params-file my.yaml --quiet
 
-``launch``/``launch_ros`` are not on PyPI, so this is plain Python. Each node
-runs as ``python -m <module> --ros-args -r __ns:=... -r __node:=...
---params-file ...``, exactly what ``ros2 run vsa_arm <exe>`` would be given.
-The node death policy (``--on-exit``) is vsa_arm_bringup.supervise's.
+``launch``/``launch_ros`` are not on PyPI, so this is plain Python.
+
+Processes (vsa_arm_bringup.suite.process_groups): by default two, ``control``
+(decoupler and the four motor_pid nodes on one executor) and ``plant``
+(joint_sim); ``--single-process`` runs every node in the launcher's own
+process, ``--process-per-node`` one process each. A process is ``python -m
+vsa_arm_bringup.node_group --node NAME=MODULE:CLASS ... --ros-args -r
+__ns:=... --params-file ...``. The node death policy (``--on-exit``), the
+start and stop order and ``--realtime`` are vsa_arm_bringup.supervise's.
+
+``--lockstep``: the whole suite on the simulator's clock (suite.lockstep):
+joint_sim steps once every PID has answered its newest state and publishes
+/clock, every other node runs with use_sim_time (timers and timeouts in
+simulated time); one process unless a layout is given, where the run is
+deterministic (two runs give the same joint_states to the last bit).
 
 One suite per domain and namespace: the launcher refuses to start when
 another vsa_arm_launch on this machine holds the same ROS_DOMAIN_ID and
 namespace, or when a node of the suite (decoupler, a PID, joint_sim,
 vsa_arm_launch) of that namespace shows up within ``--discovery-wait`` s
-(default: one DDS resend period, 3 s; the wait ends at the first such node);
-it names what it saw and how to choose another domain or namespace.
+(default 1 s: a running suite answers a new participant within tens of ms
+here, and Fast DDS announces a new one five times in its first 0.5 s; the
+wait ends at the first such node); it names what it saw and how to choose
+another domain or namespace. The node processes import their modules
+meanwhile (--hold, vsa_arm_bringup.node_group) and start ROS only after it.
 
 Signals: SIGINT/SIGTERM stop the suite: each node gets SIGINT (its clean
 shutdown), then SIGTERM after ``--stop-timeout`` s, then SIGKILL. Children also
@@ -29,11 +44,18 @@ domain id on every machine).
 
 The status line and ``--demo`` go through an ArmClient on the launcher's own
 node, whose inputs are polled (taken when a line is printed or a pose is
-sent, not handled at the sim's 1 kHz); every wait of that client also checks
+sent, not handled at the loop rate); every wait of that client also checks
 the node processes, so a death is reported within one spin step.
+
+Health (vsa_arm_bringup.watch): the launcher reads /diagnostics. The status
+line shows the plant's achieved loop rate and real-time factor; missed
+cycles and a simulation slower than real time are logged, at most every
+10 s; a node whose reports stop for ``--stall-timeout`` s, or that names a
+stale input for twice that, gets the death policy (``stalled``).
 """
 
 import argparse
+import importlib
 import math
 import os
 import signal
@@ -51,11 +73,15 @@ from vsa_arm_control.ros_common import EXECUTOR_ENV, PolledInputs, make_executor
 
 from .client import ArmClient, ArmError
 from .environment import DOMAIN_ID, default_discovery_range, domain_id
-from .graph import QUIET_FLOOR
-from .suite import LAUNCHER_NODE, build_in_process, suite
-from .supervise import InProcessSuite, ProcessSuite, report
+from .monitor import DiagnosticsListener, loop_text
+from .suite import LAUNCHER_NODE, LAYOUTS, build_in_process, lockstep, plant_nodes, \
+    process_groups, suite
+from .supervise import InProcessSuite, ProcessSuite, report, set_realtime
+from .watch import SuiteWatch
 
-CONFLICT_WAIT = QUIET_FLOOR   # s of discovery in which a running suite must show up
+CONFLICT_WAIT = 1.0      # s of discovery in which a running suite must show up
+STALL_TIMEOUT = 3.0      # s of silence on /diagnostics that make a node stalled
+REALTIME_PRIORITY = 10   # SCHED_FIFO priority of --realtime
 DEMO_PERIOD = 4.0        # s per demo pose
 DEMO_POSES = (  # (q_shoulder, q_elbow [rad], K_shoulder, K_elbow [N m/rad])
     (0.6, 0.3, 6.0, 4.0),
@@ -85,10 +111,11 @@ class MonitorNode(PolledInputs, Node):
 
 
 class Dashboard:
-    """The status line (q, K per joint) and the --demo poses, through an ArmClient."""
+    """The status line (q, K per joint, the loop) and the --demo poses, through an ArmClient."""
 
-    def __init__(self, client, demo=False, quiet=False):
+    def __init__(self, client, watch, demo=False, quiet=False):
         self.client = client
+        self.watch = watch
         self.demo = demo
         self.quiet = quiet
         self.tty = sys.stdout.isatty()
@@ -101,15 +128,17 @@ class Dashboard:
         if q is None:
             return 'waiting for joint_states ...'
         return ' | '.join(
-            f'{j} q={q.get(j, math.nan):+.3f} rad K='
-            + (f'{k[j]:5.2f}' if j in k else '  -  ') + ' N m/rad' for j in JOINTS)
+            [f'{j} q={q.get(j, math.nan):+.3f} K=' + (f'{k[j]:5.2f}' if j in k else '  -  ')
+             for j in JOINTS] + [loop_text(self.watch)])
 
     def tick(self):
         now = time.monotonic()
         if not self.quiet and now >= self.next_line:
             self.next_line = now + self.period
-            sys.stdout.write('\r' + self.line().ljust(78) if self.tty else self.line() + '\n')
+            sys.stdout.write('\r' + self.line().ljust(79) if self.tty else self.line() + '\n')
             sys.stdout.flush()
+        for warning in self.watch.warnings(now):
+            report(warning)
         if self.demo and now >= self.next_pose:
             self.next_pose = now + (self._demo_step() or 0.25)
 
@@ -129,6 +158,13 @@ class Dashboard:
         if not self.tty:
             report(f'demo: q_d = ({qs}, {qe}) rad, K_d = ({ks}, {ke}) N m/rad')
         return DEMO_PERIOD
+
+
+def _realtime_self(priority):
+    refused = set_realtime(0, priority)
+    if refused:
+        report(f'--realtime: SCHED_FIFO not permitted ({refused}); running with the normal '
+               f'scheduler')
 
 
 def claim_suite(namespace):
@@ -169,8 +205,22 @@ def parse_args(argv=None):
     parser.add_argument('--params-file', help='ROS params file (default: the installed '
                         'config/vsa_arm.yaml)')
     parser.add_argument('--namespace', default=NAMESPACE)
-    parser.add_argument('--single-process', action='store_true',
-                        help='all nodes in this process on one executor')
+    layout = parser.add_mutually_exclusive_group()
+    layout.add_argument('--layout', choices=LAYOUTS,
+                        help='processes: two (control + plant, the default), single, per-node')
+    layout.add_argument('--single-process', dest='layout', action='store_const',
+                        const='single', help='all nodes in this process on one executor '
+                        '(the default with --lockstep)')
+    layout.add_argument('--process-per-node', dest='layout', action='store_const',
+                        const='per-node', help='one process per node')
+    parser.add_argument('--lockstep', action='store_true',
+                        help='run on the simulator\'s clock (/clock, use_sim_time), '
+                             'deterministic in one process, as fast as the machine allows')
+    parser.add_argument('--realtime', nargs='?', type=int, const=REALTIME_PRIORITY,
+                        metavar='PRIORITY', help='run the node processes under SCHED_FIFO '
+                        f'(default priority {REALTIME_PRIORITY}; needs root or CAP_SYS_NICE). '
+                        'Other processes then get only what the loop leaves: on a 2-core '
+                        'machine the loop takes most of one core')
     parser.add_argument('--demo', action='store_true',
                         help='move the arm through a few poses and stiffnesses, 4 s each')
     parser.add_argument('--quiet', action='store_true', help='no live status line')
@@ -182,6 +232,9 @@ def parse_args(argv=None):
     parser.add_argument('--max-restarts', type=int, default=3)
     parser.add_argument('--stop-timeout', type=float, default=5.0,
                         help='seconds a node gets to shut down on SIGINT')
+    parser.add_argument('--stall-timeout', type=float, default=STALL_TIMEOUT, metavar='S',
+                        help='a node silent on /diagnostics this long, or naming a stale '
+                             'input for twice this long, is stalled (default %(default)s)')
     parser.add_argument('--discovery-wait', type=float, default=CONFLICT_WAIT, metavar='S',
                         help='seconds to look for a suite already running in the '
                              'namespace before starting (default: %(default)s)')
@@ -204,44 +257,63 @@ def main(argv=None):
         report(refusal(namespace, []))
         return 1
 
+    specs = lockstep(suite()) if args.lockstep else suite()
+    layout = args.layout or ('single' if args.lockstep else 'two')
     context = rclpy.context.Context()
     executor = None
     nodes = []
     running = None
     code = 0
+    watch = SuiteWatch([s.name for s in plant_nodes()], args.stall_timeout,
+                       2 * args.stall_timeout)
 
     def supervise():
         failed = running.poll() if running is not None else None
+        for name, detail in watch.stalled(time.monotonic()) if running is not None else ():
+            failed = failed or running.stalled(name, detail)
+            watch.forget(name)
         if failed is not None:
             raise SuiteFailed(failed)
     try:
         signal.signal(signal.SIGINT, _on_signal)
         signal.signal(signal.SIGTERM, _on_signal)
+        if layout == 'single' and args.realtime is not None:
+            _realtime_self(args.realtime)     # before ROS: its threads inherit the policy
         rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
                    signal_handler_options=SignalHandlerOptions.NO)
+        discovery_started = time.monotonic()
         executor = make_executor(context)
         nodes.append(MonitorNode(context, namespace))
         executor.add_node(nodes[0])
-        client = ArmClient(nodes[0], executor, namespace=namespace, on_spin=supervise)
-        seen = running_suite_nodes(client, args.discovery_wait)
+        client = ArmClient(nodes[0], executor, namespace=namespace)
+        if layout == 'single':
+            for spec in specs:                # imports while discovery runs
+                importlib.import_module(spec.module)
+        else:                                 # processes import, held until the check passes
+            running = ProcessSuite(process_groups(layout, specs), namespace, params_file,
+                                   args.on_exit, args.max_restarts, args.stop_timeout,
+                                   args.realtime)
+            running.start(hold=True)
+        left = args.discovery_wait - (time.monotonic() - discovery_started)
+        seen = running_suite_nodes(client, max(left, 0.0))
         if seen:
             report(refusal(namespace, seen))
             return 1
-        if args.single_process:
-            running = InProcessSuite(build_in_process(context, namespace))
+        if layout == 'single':
+            running = InProcessSuite(build_in_process(context, namespace, specs))
             for node in running.nodes:
                 executor.add_node(node)
             nodes += running.nodes
         else:
-            running = ProcessSuite(suite(), namespace, params_file, args.on_exit,
-                                   args.max_restarts, args.stop_timeout)
-            running.start()
-        mode = 'one process' if args.single_process else f'{len(suite())} processes'
-        print(f'[vsa_arm_launch] {len(suite())} nodes in {namespace} ({mode}), '
-              f'{DOMAIN_ID}={domain_id()}, params {params_file}; Ctrl-C stops',
-              file=sys.stderr)
-        dashboard = Dashboard(client, demo=args.demo, quiet=args.quiet)
-        # A /diagnostics watcher will call running.stalled(name, detail) from here.
+            running.release()
+        client.on_spin = supervise
+        DiagnosticsListener(nodes[0], watch, namespace)
+        mode = {'single': 'one process', 'two': 'processes control + plant',
+                'per-node': f'{len(specs)} processes'}[layout]
+        print(f'[vsa_arm_launch] {len(specs)} nodes in {namespace} ({mode}'
+              f'{", lockstep" if args.lockstep else ""}), {DOMAIN_ID}={domain_id()}, '
+              f'params {params_file}; q [rad], K [N m/rad]; Ctrl-C stops', file=sys.stderr)
+        dashboard = Dashboard(client, watch, demo=args.demo, quiet=args.quiet)
         end = time.monotonic() + args.duration if args.duration > 0 else math.inf
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)

@@ -1,6 +1,24 @@
-"""The nodes of the vsa_arm suite: what the launcher starts and the harness builds."""
+"""The nodes of the vsa_arm suite: what the launcher starts and the harness builds.
 
-from dataclasses import dataclass, field
+``suite()`` lists the nodes; ``process_groups(layout)`` says which run
+together in one OS process:
+
+* ``two`` (the launcher's default): ``control`` (decoupler and the four
+  motor_pid nodes on one executor) and ``plant`` (``plant_nodes()``, the
+  simulated arm). A PID still is one node per motor; only the process is
+  shared, so the loop's messages between them stay in-process.
+* ``single``: everything in one process (fastest to start; lockstep's default).
+* ``per-node``: one process per node (each one isolated, the most CPU).
+
+``lockstep(specs)``: the same nodes on the simulator's clock, each with its
+``lockstep`` parameters: the plant steps on the motor commands and publishes
+/clock; the decoupler and the PIDs take the plant's time from the stamps of
+the states they work on (``time_source``), so their updates, dt and timeouts
+run in simulated time without a /clock delivery to each of them per step
+(measured: ~40 % of a lockstep step); any other node gets use_sim_time.
+"""
+
+from dataclasses import dataclass, field, replace
 import importlib
 import sys
 import tempfile
@@ -11,6 +29,8 @@ import yaml
 from vsa_arm_control.model import MOTORS
 
 LAUNCHER_NODE = 'vsa_arm_launch'   # the launcher's own node (status line, demo)
+LAYOUTS = ('two', 'single', 'per-node')
+SIM_TIME = {'use_sim_time': True}
 
 
 @dataclass(frozen=True)
@@ -21,14 +41,13 @@ class NodeSpec:
     module: str                 # python module with main() and the Node class
     cls: str                    # Node subclass in that module
     parameters: dict = field(default_factory=dict)   # overrides of the params file
+    lockstep: dict = field(default_factory=lambda: dict(SIM_TIME))   # ... added by lockstep()
 
     def command(self, namespace, params_files):
-        """argv of this node as its own process (later params files win)."""
-        argv = [sys.executable, '-m', self.module, '--ros-args',
-                '-r', f'__ns:={namespace}', '-r', f'__node:={self.name}']
-        for path in params_files:
-            argv += ['--params-file', str(path)]
-        return argv
+        """argv of this node as its own process, as ``ros2 run`` would start it (later
+        params files win)."""
+        return [sys.executable, '-m', self.module, *ros_arguments(
+            namespace, params_files, ['-r', f'__node:={self.name}'])]
 
     def create(self, context, namespace):
         """The node in this process (the context carries the params file)."""
@@ -38,20 +57,59 @@ class NodeSpec:
                         parameter_overrides=overrides)
 
 
+def ros_arguments(namespace, params_files, extra=()):
+    """``--ros-args -r __ns:=NS [extra] --params-file F ...``."""
+    argv = ['--ros-args', '-r', f'__ns:={namespace}', *extra]
+    for path in params_files:
+        argv += ['--params-file', str(path)]
+    return argv
+
+
+def group_command(specs, namespace, params_files, hold=False):
+    """argv of one process running ``specs`` (vsa_arm_bringup.node_group); ``hold``: it
+    imports, then waits for a line on stdin before starting ROS."""
+    argv = [sys.executable, '-m', 'vsa_arm_bringup.node_group'] + (['--hold'] if hold else [])
+    for spec in specs:
+        argv += ['--node', f'{spec.name}={spec.module}:{spec.cls}']
+    return argv + ros_arguments(namespace, params_files)
+
+
 def control_nodes():
     """The hardware-independent part: decoupler and one PID per motor."""
-    return [NodeSpec('decoupler', 'vsa_arm_control.decoupler_node', 'DecouplerNode')] + [
-        NodeSpec(f'{m}_pid', 'vsa_arm_control.motor_pid_node', 'MotorPidNode', {'motor': m})
-        for m in MOTORS]
+    return [NodeSpec('decoupler', 'vsa_arm_control.decoupler_node', 'DecouplerNode',
+                     lockstep={'time_source': 'joint_states'})] + [
+        NodeSpec(f'{m}_pid', 'vsa_arm_control.motor_pid_node', 'MotorPidNode', {'motor': m},
+                 lockstep={'time_source': 'motor_states'}) for m in MOTORS]
 
 
 def plant_nodes():
     """What closes the loop: the simulated arm (the hardware bridge will go here)."""
-    return [NodeSpec('joint_sim', 'vsa_arm_sim.joint_sim_node', 'JointSimNode')]
+    return [NodeSpec('joint_sim', 'vsa_arm_sim.joint_sim_node', 'JointSimNode',
+                     lockstep={'lockstep': True, 'publish_clock': True})]
 
 
 def suite():
     return control_nodes() + plant_nodes()
+
+
+def process_groups(layout='two', specs=None):
+    """{process name: [NodeSpec]} for a layout (LAYOUTS), in start order: the plant last,
+    so that no controller sees a state before all of them run (and stop order: first)."""
+    specs = list(specs or suite())
+    plant = {s.name for s in plant_nodes()}
+    if layout == 'single':
+        return {'suite': specs}
+    if layout == 'per-node':
+        return {s.name: [s] for s in sorted(specs, key=lambda s: s.name in plant)}
+    if layout == 'two':
+        return {'control': [s for s in specs if s.name not in plant],
+                'plant': [s for s in specs if s.name in plant]}
+    raise ValueError(f'layout must be one of {", ".join(LAYOUTS)}, got {layout!r}')
+
+
+def lockstep(specs):
+    """The specs on the simulator's clock: each with its ``lockstep`` parameters added."""
+    return [replace(s, parameters={**s.parameters, **s.lockstep}) for s in specs]
 
 
 def build_in_process(context, namespace, specs=None):

@@ -1,12 +1,26 @@
 """The launcher's node processes: start, watch, apply the death policy, stop.
 
-Node death policy (``on_exit``): ``stop`` ends the whole suite when any node
-exits (a control loop with a missing piece is not safe to leave running: a
-dead PID leaves its motor without torque, a dead plant or drive bridge
-leaves the PIDs blind); ``restart`` restarts it up to ``max_restarts`` times
-(for simulation sessions), then stops all. A node that lives but has stalled
-gets the same policy through ``stalled()``: the hook for the /diagnostics
-watcher (a node names its stale inputs and missed cycles there).
+A process runs one or more nodes (vsa_arm_bringup.suite.process_groups).
+Node death policy (``on_exit``): ``stop`` ends the whole suite when any
+process exits (a control loop with a missing piece is not safe to leave
+running: a dead PID leaves its motor without torque, a dead plant or drive
+bridge leaves the PIDs blind); ``restart`` restarts it up to
+``max_restarts`` times (for simulation sessions), then stops all. A node
+that lives but has stalled gets the same policy through ``stalled(name,
+detail)``, which the launcher calls when the node's /diagnostics go silent
+or name a stale input for too long (vsa_arm_bringup.watch); in a process of
+several nodes the whole process restarts.
+
+Order: processes start in the groups' order with the plant last (no PID sees
+a state before every controller runs). They stop together: every process
+gets SIGINT at once, so all stop spinning within milliseconds of each other
+and none lives on long enough to find its inputs stale (a PID after 0.1 s
+without motor_states, the plant after motor_command_timeout).
+
+Real time (``realtime_priority``): every node process runs under SCHED_FIFO
+at that priority, set before ROS starts in it so that all its threads
+inherit it. Where that is not permitted (no root, no CAP_SYS_NICE or
+RLIMIT_RTPRIO), it says so once and the process runs as usual.
 """
 
 import os
@@ -15,7 +29,7 @@ import subprocess
 import sys
 import time
 
-from .suite import overrides_file
+from .suite import group_command, overrides_file
 
 
 def report(message):
@@ -44,6 +58,15 @@ def _die_with_parent():
         pass
 
 
+def set_realtime(pid, priority):
+    """SCHED_FIFO at ``priority`` for ``pid`` (0: this process); None or the reason it failed."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+        return None
+    except (OSError, AttributeError) as exc:   # EPERM without the right; no such call off Linux
+        return str(exc)
+
+
 def stop_processes(procs, grace=5.0):
     """SIGINT, then SIGTERM after ``grace`` s, then SIGKILL; returns when all are gone."""
     procs = list(procs)
@@ -56,33 +79,65 @@ def stop_processes(procs, grace=5.0):
                 pass
         end = time.monotonic() + wait
         while time.monotonic() < end and any(p.poll() is None for p in alive):
-            time.sleep(0.02)
+            time.sleep(0.01)
         if all(p.poll() is not None for p in procs):
             return
 
 
 class ProcessSuite:
-    """One OS process per node, supervised."""
+    """One OS process per group of nodes ({process name: [NodeSpec]}), supervised."""
 
-    def __init__(self, specs, namespace, params_file, on_exit='stop', max_restarts=3,
-                 stop_timeout=5.0):
-        self.specs = {s.name: s for s in specs}
+    def __init__(self, groups, namespace, params_file, on_exit='stop', max_restarts=3,
+                 stop_timeout=5.0, realtime_priority=None):
+        self.groups = {name: list(specs) for name, specs in groups.items()}
+        self.process_of = {s.name: name for name, specs in self.groups.items() for s in specs}
         self.namespace = namespace
-        self.overrides = overrides_file({s.name: s.parameters for s in specs}, namespace)
+        self.overrides = overrides_file({s.name: s.parameters for specs in self.groups.values()
+                                         for s in specs}, namespace)
         self.params_files = [params_file, self.overrides]
         self.on_exit = on_exit
         self.max_restarts = max_restarts
         self.stop_timeout = stop_timeout
+        self.realtime_priority = realtime_priority
         self.procs = {}
-        self.restarts = {name: 0 for name in self.specs}
+        self.restarts = {name: 0 for name in self.groups}
+        self._realtime_refused = False
 
-    def start(self, name=None):
-        for spec in ([self.specs[name]] if name else self.specs.values()):
-            self.procs[spec.name] = subprocess.Popen(
-                spec.command(self.namespace, self.params_files), preexec_fn=_die_with_parent)
+    @property
+    def nodes(self):
+        return list(self.process_of)
+
+    def start(self, name=None, hold=False):
+        """Start the process ``name`` (default: all, in order). ``hold``: they import, then
+        wait for ``release()`` before starting ROS."""
+        for group in ([name] if name else self.groups):
+            self.procs[group] = proc = subprocess.Popen(
+                group_command(self.groups[group], self.namespace, self.params_files, hold=True),
+                stdin=subprocess.PIPE, preexec_fn=_die_with_parent)
+            if self.realtime_priority is not None:
+                refused = set_realtime(proc.pid, self.realtime_priority)
+                if refused and not self._realtime_refused:
+                    self._realtime_refused = True
+                    report(f'--realtime: SCHED_FIFO not permitted ({refused}); running with '
+                           f'the normal scheduler')
+            if not hold:
+                self.release(group)
+
+    def release(self, name=None, cancel=False):
+        """Let held processes start ROS (in order), or with ``cancel`` exit without it."""
+        for group in ([name] if name else self.groups):
+            proc = self.procs.get(group)
+            if proc is None or proc.stdin is None or proc.stdin.closed:
+                continue
+            try:
+                if not cancel:
+                    proc.stdin.write(b'start\n')
+                proc.stdin.close()
+            except BrokenPipeError:
+                pass                       # it died meanwhile: poll() reports it
 
     def poll(self):
-        """Apply the death policy to exited nodes; an exit code once the suite must stop."""
+        """Apply the death policy to exited processes; an exit code once the suite must stop."""
         for name, proc in self.procs.items():
             code = proc.poll()
             if code is not None:
@@ -90,22 +145,34 @@ class ProcessSuite:
         return None
 
     def stalled(self, name, detail):
-        """A node lives but does not work (the /diagnostics hook); the death policy applies."""
-        return self.failed(name, f'stalled: {detail}')
+        """Node ``name`` lives but does not work (the /diagnostics hook); the death policy
+        applies to its process."""
+        return self.failed(self.process_of.get(name, name), f'stalled: {detail}', node=name)
 
-    def failed(self, name, what):
-        """Report ``name`` and restart it or return the suite's exit code (1)."""
+    def failed(self, name, what, node=None):
+        """Report process ``name`` and restart it or return the suite's exit code (1)."""
+        who = self._who(name, node)
         if self.on_exit == 'restart' and self.restarts[name] < self.max_restarts:
             self.restarts[name] += 1
-            report(f'{name} {what}; restart {self.restarts[name]}/{self.max_restarts}')
+            report(f'{who} {what}; restart {self.restarts[name]}/{self.max_restarts}')
             stop_processes([self.procs[name]], self.stop_timeout)
             self.start(name)
             return None
-        report(f'{name} {what}; stopping the suite')
+        report(f'{who} {what}; stopping the suite')
         return 1
 
+    def _who(self, name, node):
+        """How a report names process ``name`` (and the node that stalled in it)."""
+        members = [s.name for s in self.groups[name]]
+        if len(members) == 1:
+            return members[0]
+        if node is None:
+            return f'process {name} ({", ".join(members)})'
+        return f'{node} (process {name}: {", ".join(members)})'
+
     def stop(self):
-        """Stop every child (see stop_processes) and remove the overrides file."""
+        """Stop every process at once (see stop_processes); remove the overrides file."""
+        self.release(cancel=True)
         stop_processes(self.procs.values(), self.stop_timeout)
         os.unlink(self.overrides)
 

@@ -39,7 +39,7 @@ from vsa_arm_control.ros_common import make_executor
 from .client import ArmClient
 from .environment import DISCOVERY_RANGE, DOMAIN_ID, default_discovery_range
 from .ros_client import spin_until
-from .suite import suite
+from .suite import lockstep as lockstep_specs, suite
 
 DOMAIN_IDS = 100          # domain_coordinator hands out 1..100
 WAIT = 10.0               # s, default bound of a harness wait
@@ -217,18 +217,24 @@ class SuiteHarness(RosHarness):
             arm.send_setpoint(shoulder=0.5, elbow=0.2)
             assert arm.wait_until_at({'shoulder': 0.5, 'elbow': 0.2}, tol=0.01)
 
-    overrides: {node name: {parameter: value}}, e.g. {'joint_sim': {'step_rate': 500.0}}.
+    overrides: {node name: {parameter: value}}, e.g. {'joint_sim': {'substeps': 4}}.
+    lockstep: the suite on the simulator's clock (vsa_arm_bringup.suite.lockstep):
+    deterministic and as fast as the machine allows, for tests where real
+    time is not the point. Its waits stay in wall time; judge durations by
+    the joint_states stamps (simulated time), e.g. ``sim_time()``.
     ``joint_states``, ``joint_stiffness`` and ``status`` (decoupler/status)
     record the newest 2000 / 2000 / 100 messages.
     """
 
-    def __init__(self, params_file=None, overrides=None, namespace=NAMESPACE, **kwargs):
+    def __init__(self, params_file=None, overrides=None, namespace=NAMESPACE, lockstep=False,
+                 **kwargs):
         path = params_file or find_params_file()
         super().__init__(args=['--ros-args', '--params-file', str(path)], **kwargs)
         self.namespace = namespace
+        self.lockstep = lockstep
         overrides = overrides or {}
         self.suite_nodes = {}
-        for spec in suite():
+        for spec in (lockstep_specs(suite()) if lockstep else suite()):
             spec = replace(spec, parameters={**spec.parameters, **overrides.get(spec.name, {})})
             self.suite_nodes[spec.name] = self.add(
                 lambda context, s=spec: s.create(context, namespace))
@@ -250,6 +256,11 @@ class SuiteHarness(RosHarness):
     def positions(self):
         """Latest measured q by joint name, or None."""
         return self.client.positions()
+
+    def sim_time(self):
+        """Stamp [s] of the newest joint_states (simulated time in lockstep), or None."""
+        msg = self.client.joint_state()
+        return None if msg is None else msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
     def stiffness(self):
         """Latest actual K per joint, joints order, or None."""

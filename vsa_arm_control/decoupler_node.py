@@ -10,8 +10,18 @@ parameters, so both paths are validated alike. Behaviour: vsa_arm_control.decoup
 
 It updates on a timer at ``update_rate``, and at once when a good
 joint_setpoint arrives (``update_on_setpoint``, at most once per period), so a
-setpoint reaches the motors without waiting for the timer. Before it has
+setpoint reaches the motors without waiting for the timer. With
+``time_source: joint_states`` its time is the plant's instead: it updates on
+the joint_states whose stamp is (0.9 of) a period past the last update's,
+with that stamp as its time and the stamp of its motor_setpoint, so a
+lockstep run is deterministic without the node taking /clock at all; a
+repeated stamp (a stalled lockstep plant republishing) gets the last
+motor_setpoint again, in case a PID missed it; it starts on whichever of
+joint_states and motor_states completes the pair (both taken on arrival). Before it has
 both states it publishes nothing; it starts by holding what it measures.
+Health on /diagnostics (vsa_arm_control.diagnostics): updates per second
+against update_rate, missed updates, the ages of joint_states (stale after
+``joint_states_timeout``: ERROR) and joint_setpoint.
 """
 
 import math
@@ -22,10 +32,14 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from .diagnostics import NodeHealth
+from .health import Input, LoopHealth
 from .decoupler import CONFIG_SCHEMA, STATUS_FIELDS, Decoupler, DecouplerConfig
 from .equilibrium import stiffness_rejection
 from .model import MODEL_SCHEMA, ArmParams, arm_params_from
 from .parameters import Param, Schema
+from .plant_clock import REPEAT, UPDATE, WAIT, PlantClock
+from .rates import LOOP_RATE_HZ
 from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, named_values, \
     on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
 from .ros_parameters import declare_schema, watch_parameters
@@ -41,10 +55,17 @@ def node_schema(joints, stiffness_check=None):
     own = [Param('joints', list(joints), 'joint names, shoulder first', read_only=True,
                  length=2),
            *(Param(f'{j}.stiffness', 5.0, f'{j} stiffness setpoint K_d (the eq. 12 range)', 'N m/rad', low=k_lo, high=k_hi) for j in joints),
-           Param('update_rate', 500.0, 'update rate', 'Hz', low=1.0, high=5000.0,
+           Param('update_rate', LOOP_RATE_HZ, 'update rate', 'Hz', low=1.0, high=5000.0,
                  read_only=True),
            Param('update_on_setpoint', True, 'also update as soon as a joint_setpoint arrives '
-                 '(lower latency)', read_only=True)]
+                 '(lower latency)', read_only=True),
+           Param('time_source', 'node_clock', 'the update\'s time: node_clock (a timer at '
+                 'update_rate on the node clock) or joint_states (the plant\'s: an update per '
+                 'joint_states a period newer than the last, at its stamp)', read_only=True,
+                 choices=('node_clock', 'joint_states')),
+           Param('joint_states_timeout', 0.1, 'joint_states older than this: reported stale on '
+                 '/diagnostics (the update goes on with the last state)', 's', low=0.001,
+                 high=60.0)]
     checks = [stiffness_check] if stiffness_check else []
     return Schema(own, checks) + CONFIG_SCHEMA + MODEL_SCHEMA.prefixed('model.')
 
@@ -64,25 +85,34 @@ class DecouplerNode(PolledInputs, Node):
         self.core.stiffness_requested = [values[f'{j}.stiffness'] for j in self.joints]
         watch_parameters(self, self.schema, self._apply)
         self.period = 1.0 / values['update_rate']
-        self.update_on_setpoint = values['update_on_setpoint']
+        on_stamps = values['time_source'] == 'joint_states'
+        self.plant_clock = PlantClock(self.period) if on_stamps else None
+        self.update_on_setpoint = values['update_on_setpoint'] and not on_stamps
         self.q, self.dq, self.theta = None, None, None
-        self._last_update = None         # time.monotonic() of the last update
+        self._last_output = None         # the last motor_setpoint (bytes)
         self._last_setpoint_update = None
 
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10,
                                  raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
                                  self._on_stiffness_setpoint, 10)
-        # Latest-value inputs, polled by the update (ros_common.PolledInputs).
-        self._joint_states_sub = self.create_polled_subscription(
-            JointState, 'joint_states', self._on_joint_states, latest_value_qos(), raw=True)
-        self._motor_states_sub = self.create_polled_subscription(
+        # Latest-value inputs, polled by the update (ros_common.PolledInputs); on the
+        # plant's time every joint_states is taken on arrival instead (none may be lost).
+        self._joint_states_sub = (self.create_subscription if on_stamps else
+                                  self.create_polled_subscription)(
+            JointState, 'joint_states', self._on_joint_states,
+            10 if on_stamps else latest_value_qos(), raw=True)
+        self._motor_states_sub = (self.create_subscription if on_stamps else
+                                  self.create_polled_subscription)(
             JointState, 'motor_states', self._on_motor_states, latest_value_qos(), raw=True)
         self.motor_pub = self.create_publisher(JointState, 'motor_setpoint', 10)
         self._motor_setpoint = JointStateEncoder(self.motors)
         self.status_pub, self._status_listeners = on_demand_publisher(
             self, Float64MultiArray, 'decoupler/status')
-        self.timer = self.create_timer(self.period, self._update)
+        self.timer = None if on_stamps else self.create_timer(self.period, self._update)
+        self.health = NodeHealth(self, LoopHealth(values['update_rate'], [
+            Input('joint_states', values['joint_states_timeout']), Input('joint_setpoint')]),
+            clock=self._now if on_stamps else None)
 
     # --- parameters ---------------------------------------------------------
 
@@ -91,48 +121,28 @@ class DecouplerNode(PolledInputs, Node):
         return DecouplerConfig.from_values({p.name: values[p.name] for p in CONFIG_SCHEMA})
 
     def _stiffness_problems(self, values):
-        """K_d outside the model's range, or (policy reject) infeasible under the load."""
-        if self.core is None:
-            return []
-        reject = values['stiffness_policy'] == 'reject' and self.core.started
-        problems = []
-        for j, joint in enumerate(self.joints):
-            interval = self.core.present_interval(j) if reject else None
-            reason = stiffness_rejection(self.core.params, values[f'{joint}.stiffness'],
-                                         interval)
-            if reason:
-                problems.append(f'{joint}.stiffness: {reason}')
-        return problems
+        return stiffness_problems(self.core, self.joints, values)
 
     def _apply(self, values, changed):
         self.core.configure(self._config(values), self._now())
+        self.health.core.set_timeout('joint_states', values['joint_states_timeout'])
         if any(n.endswith('.stiffness') for n in changed):
             self.core.set_stiffness(self._now(), [values[f'{j}.stiffness'] for j in self.joints])
 
     # --- inputs -------------------------------------------------------------
 
+    def _now_ns(self):
+        return self.plant_clock.now_ns if self.plant_clock else clock_ns(self.get_clock())
+
     def _now(self):
-        return clock_ns(self.get_clock()) * 1e-9
+        return self._now_ns() * 1e-9
 
     def _warn(self, text):
         self.get_logger().warning(text, throttle_duration_sec=THROTTLE_S)
 
     def _on_joint_setpoint(self, raw):
         try:
-            msg = read_joint_state(raw)
-            positions = named_values(msg.name, msg.position, self.joints,
-                                     'joint_setpoint.position')
-            velocities = named_values(msg.name, msg.velocity, self.joints,
-                                      'joint_setpoint.velocity') if msg.velocity else {}
-            if not positions:
-                raise ValueError('no joint names')
-            fast = [j for j, v in velocities.items() if abs(v) > MAX_SETPOINT_VELOCITY]
-            if fast:
-                raise ValueError(f'joint_setpoint.velocity: |v| > {MAX_SETPOINT_VELOCITY} '
-                                 f'rad/s for {fast}')
-            reason = self.core.setpoint_rejection(positions, self.joints)
-            if reason:
-                raise ValueError(reason)
+            positions, velocities = joint_setpoint(raw, self.joints, self.core)
         except ValueError as err:
             self._warn(f'joint_setpoint rejected: {err}; keeping the last good setpoint')
             return
@@ -140,6 +150,7 @@ class DecouplerNode(PolledInputs, Node):
             self._warn('joint_setpoint before the first joint_states/motor_states: ignored')
             return
         velocity = [velocities.get(j, 0.0) for j in self.joints] if velocities else None
+        self.health.received('joint_setpoint')
         self.core.set_joint_setpoint(self._now(), [positions.get(j) for j in self.joints],
                                      velocity)
         now = time.monotonic()
@@ -169,6 +180,13 @@ class DecouplerNode(PolledInputs, Node):
             self.q, self.dq = [q[j] for j in self.joints], [dq[j] for j in self.joints]
         except (ValueError, KeyError) as err:
             self._warn(f'joint_states rejected: {err}')
+            return
+        due = self.plant_clock.tick(msg.stamp_ns) if self.plant_clock else WAIT
+        self.health.received('joint_states')
+        if due == UPDATE:
+            self._update()
+        elif due == REPEAT and self._last_output is not None:
+            self.motor_pub.publish(self._last_output)   # a stalled lockstep plant republished
 
     def _on_motor_states(self, raw):
         try:
@@ -177,13 +195,19 @@ class DecouplerNode(PolledInputs, Node):
             self.theta = [theta[m] for m in self.motors]
         except (ValueError, KeyError) as err:
             self._warn(f'motor_states rejected: {err}')
+            return
+        if self.plant_clock is not None and self.q is not None and not self.core.started:
+            self._update()           # on the plant's time: start as soon as both are in
 
     # --- the work -----------------------------------------------------------
 
     def _update(self):
-        self.take_polled(self._joint_states_sub)
+        if self.plant_clock is None:
+            self.take_polled(self._joint_states_sub)
+        self.health.cycle()
         if not self.core.started:
-            self.take_polled(self._motor_states_sub)
+            if self.plant_clock is None:
+                self.take_polled(self._motor_states_sub)
             if self.q is None or self.theta is None:
                 return          # nothing to hold yet: publish nothing rather than a guess
             self.core.start(self._now(), self.q, self.theta)
@@ -200,12 +224,44 @@ class DecouplerNode(PolledInputs, Node):
                 self._warn(f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not '
                            f'feasible under the present load (feasible [{st.stiffness_min:.3g}'
                            f', {st.stiffness_max:.3g}]); using {st.stiffness_effective:.3g}')
-        self.motor_pub.publish(self._motor_setpoint.encode(
-            *stamp_parts(clock_ns(self.get_clock())), targets.theta, targets.theta_rate,
-            targets.effort))
-        self._last_update = time.monotonic()
+        self._last_output = self._motor_setpoint.encode(
+            *stamp_parts(self._now_ns()), targets.theta, targets.theta_rate, targets.effort)
+        self.motor_pub.publish(self._last_output)
         if self._status_listeners.count:
             self.status_pub.publish(status_message(self.joints, status))
+
+
+def joint_setpoint(raw, joints, core):
+    """({joint: q_d}, {joint: velocity}) of a serialized joint_setpoint; ValueError naming
+    the field when it is malformed, out of range or beyond the joint limits."""
+    msg = read_joint_state(raw)
+    positions = named_values(msg.name, msg.position, joints, 'joint_setpoint.position')
+    velocities = named_values(msg.name, msg.velocity, joints,
+                              'joint_setpoint.velocity') if msg.velocity else {}
+    if not positions:
+        raise ValueError('no joint names')
+    fast = [j for j, v in velocities.items() if abs(v) > MAX_SETPOINT_VELOCITY]
+    if fast:
+        raise ValueError(f'joint_setpoint.velocity: |v| > {MAX_SETPOINT_VELOCITY} rad/s for '
+                         f'{fast}')
+    reason = core.setpoint_rejection(positions, joints)
+    if reason:
+        raise ValueError(reason)
+    return positions, velocities
+
+
+def stiffness_problems(core, joints, values):
+    """K_d outside the model's range, or (policy reject) infeasible under the load."""
+    if core is None:
+        return []
+    reject = values['stiffness_policy'] == 'reject' and core.started
+    problems = []
+    for j, joint in enumerate(joints):
+        interval = core.present_interval(j) if reject else None
+        reason = stiffness_rejection(core.params, values[f'{joint}.stiffness'], interval)
+        if reason:
+            problems.append(f'{joint}.stiffness: {reason}')
+    return problems
 
 
 def status_message(joints, status) -> Float64MultiArray:

@@ -12,10 +12,17 @@ Topics (relative to the namespace):
   pub  motor_command   sensor_msgs/JointState  name [motor], effort [tau_M, N m]; stamp =
                                                the motor state it answers
   pub  ~/pid_state     std_msgs/Float64MultiArray  PID_STATE_FIELDS (only while subscribed)
+  pub  /diagnostics    diagnostic_msgs/DiagnosticArray  answers per second against
+                                               1 / first_sample_dt, missed states, the
+                                               ages of motor_states (stale: ERROR) and
+                                               motor_setpoint (stale: WARN)
 
 The PID runs on each motor state (a loop closed at the plant's rate wants no
 timer's extra wait), and a watchdog every state_timeout / 4 (at most 50 ms)
-notices a stale state. All behaviour is in MotorController.
+notices a stale state. All behaviour is in MotorController. Before its first
+setpoint it sends no command at all (the plant treats the motor as disabled,
+as it would the zero torque the controller holds then), so a lockstep plant
+waits for the controllers to be up before its first step.
 """
 
 import math
@@ -25,8 +32,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from .diagnostics import NodeHealth
+from .health import WARN, Input, LoopHealth
 from .motor_control import MotorController
 from .parameters import Param, Schema
+from .plant_clock import PlantClock
+from .rates import LOOP_PERIOD_S
 from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, \
     on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
 from .ros_parameters import PidParameters, declare_schema, watch_parameters
@@ -43,7 +54,12 @@ SCHEMA = Schema([
           'plant treats the motor as disabled)', 's', low=0.001, high=60.0),
     Param('motor_setpoint_timeout', 1.0, 'motor_setpoint older than this: hold it with '
           'theta_dot_d = 0', 's', low=0.001, high=3600.0),
-    Param('first_sample_dt', 0.001, 'dt of the first PID sample after a (re)start', 's',
+    Param('time_source', 'node_clock', 'the PID\'s time: node_clock, or motor_states (the '
+          'plant\'s: the newest state\'s stamp; for a lockstep plant, where nothing goes '
+          'stale then and the plant names a missing answer)', read_only=True,
+          choices=('node_clock', 'motor_states')),
+    Param('first_sample_dt', LOOP_PERIOD_S, 'dt of the first PID sample after a (re)start: '
+          'the plant\'s step period', 's',
           low=1e-5, high=1.0),
 ], [lambda v: [] if v['motor'] else ['motor: must not be empty']])
 
@@ -55,8 +71,14 @@ class MotorPidNode(PolledInputs, Node):
         super().__init__(node_name, context=context, **kwargs)
         values = declare_schema(self, SCHEMA)
         self.motor = values['motor']
+        self.plant_clock = PlantClock() if values['time_source'] == 'motor_states' else None
         self.control = MotorController()
         self._watchdog = None
+        # Its own log names a stale state already (MotorController.problems): log=False.
+        self.health = NodeHealth(self, LoopHealth(1.0 / values['first_sample_dt'], [
+            Input('motor_states', values['motor_state_timeout']),
+            Input('motor_setpoint', values['motor_setpoint_timeout'], WARN)]), log=False,
+            clock=(lambda: self._now_ns() * 1e-9) if self.plant_clock else None)
         self._configure(values, {'*'})
         self.gains = PidParameters(self, self.control.pid)
         watch_parameters(self, SCHEMA, self._configure)
@@ -77,11 +99,16 @@ class MotorPidNode(PolledInputs, Node):
     def _configure(self, values, changed):
         self.control.configure(values['motor_state_timeout'], values['motor_setpoint_timeout'],
                                values['first_sample_dt'])
+        self.health.core.set_timeout('motor_states', values['motor_state_timeout'])
+        self.health.core.set_timeout('motor_setpoint', values['motor_setpoint_timeout'])
         if 'motor_state_timeout' in changed or changed == {'*'}:
             if self._watchdog is not None:
                 self.destroy_timer(self._watchdog)
             period = min(values['motor_state_timeout'] / 4.0, WATCHDOG_MAX_PERIOD_S)
             self._watchdog = self.create_timer(period, self._on_watchdog)
+
+    def _now_ns(self):
+        return self.plant_clock.now_ns if self.plant_clock else clock_ns(self.get_clock())
 
     def _warn(self, key, text):
         """A warning throttled per problem kind."""
@@ -106,27 +133,35 @@ class MotorPidNode(PolledInputs, Node):
         sample = self._own_sample(raw, 'motor_setpoint')
         if sample is not None:
             _, position, velocity, effort = sample
-            self.control.set_setpoint(clock_ns(self.get_clock()), position, velocity or 0.0,
-                                      effort)
+            now_ns = self._now_ns()
+            self.control.set_setpoint(now_ns, position, velocity or 0.0, effort)
+            self.health.received('motor_setpoint', now_ns * 1e-9)
 
     def _on_state(self, raw):
-        self.take_polled(self._setpoint_sub)
         sample = self._own_sample(raw, 'motor_states')
+        if sample is not None and self.plant_clock:
+            self.plant_clock.tick(sample[0])   # the plant's time, before the setpoint is taken
+        self.take_polled(self._setpoint_sub)
         if sample is None:
             return
         stamp_ns, position, velocity, _ = sample
-        command = self.control.on_state(clock_ns(self.get_clock()), stamp_ns, position,
-                                        velocity)
-        self.command_pub.publish(self._command.encode(*stamp_parts(command.stamp_ns),
-                                                      (command.torque,)))
+        now_ns = self._now_ns()
+        command = self.control.on_state(now_ns, stamp_ns, position, velocity)
+        if self.control.setpoint_value is not None:    # before the first: no command at all
+            self.command_pub.publish(self._command.encode(*stamp_parts(command.stamp_ns),
+                                                          (command.torque,)))
         if self.pid_state_listeners.count:
             self.state_pub.publish(float_array(self.control.pid.terms,
                                                label=','.join(PID_STATE_FIELDS)))
+        self.health.received('motor_states', now_ns * 1e-9)
+        self.health.cycle(now_ns * 1e-9)
         self._report()
 
     def _on_watchdog(self):
-        self.take_polled(self._setpoint_sub)
-        self.control.on_watchdog(clock_ns(self.get_clock()))
+        if self.plant_clock is None or self.plant_clock.now_ns:   # plant time: once it has one
+            self.take_polled(self._setpoint_sub)
+        self.control.on_watchdog(self._now_ns())
+        self.health.check()
         self._report()
 
     def _report(self):

@@ -1,10 +1,13 @@
 """The whole control loop without ROS (pure): decoupler -> 4 PIDs -> simulated arm.
 
 The same cores the nodes run, with the suite's timing: the plant steps at
-``step_rate`` (1 kHz); each PID answers every motor state and its torque acts
-over the next step (as joint_sim applies the commands that arrived since its
-last step); the decoupler updates at ``update_rate`` (500 Hz) from the latest
-joint state, and the PIDs use its output from the next motor state on.
+``step_rate`` with ``substeps`` RK4 sub-steps; each PID answers every motor
+state and its torque acts over the next step (as joint_sim applies the
+commands that arrived since its last step); the decoupler updates at
+``update_rate`` from the latest joint state, and the PIDs use its output from
+the next motor state on. The defaults are the suite's (vsa_arm_control.rates,
+the same values as config/vsa_arm.yaml), so "the pure loop with the default
+config" runs at the rates the launched suite does.
 ``command_delay`` adds whole steps of delay to the motor torques (a slower
 bus, a loaded machine) and ``plant_params`` gives the simulated arm other
 parameters than the controllers' model, for robustness checks.
@@ -21,6 +24,7 @@ from collections import deque
 from vsa_arm_control.decoupler import Decoupler, DecouplerConfig
 from vsa_arm_control.model import JOINTS, ArmParams
 from vsa_arm_control.pid import Gains, Pid
+from vsa_arm_control.rates import LOOP_RATE_HZ, SIM_SUBSTEPS
 from .integrator import Simulation
 from .plant import ArmPlant, ContactParams
 
@@ -29,12 +33,12 @@ class HeadlessArm:
     """Decoupler + one Pid per motor + ArmPlant, stepped in simulated time."""
 
     def __init__(self, params: ArmParams = None, config: DecouplerConfig = None,
-                 gains: Gains = None, step_rate=1000.0, update_rate=500.0,
+                 gains: Gains = None, step_rate=LOOP_RATE_HZ, update_rate=LOOP_RATE_HZ,
                  x0=None, contact: ContactParams = None, command_delay=0, jit=None,
-                 plant_params: ArmParams = None):
+                 plant_params: ArmParams = None, substeps=SIM_SUBSTEPS):
         self.params = params or ArmParams()
         self.plant = ArmPlant(plant_params or self.params, contact)
-        self.sim = Simulation(self.plant, 1.0 / step_rate, 1, x0, jit=jit)
+        self.sim = Simulation(self.plant, 1.0 / step_rate, substeps, x0, jit=jit)
         self.dt = 1.0 / step_rate
         self._decimation = max(int(round(step_rate / update_rate)), 1)
         self.decoupler = Decoupler(self.params, config or DecouplerConfig())

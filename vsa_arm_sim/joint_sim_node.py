@@ -8,11 +8,13 @@ input stays in force.
 
 Subscribes (relative to the namespace, /vsa_arm in the suite):
   motor_command   sensor_msgs/JointState, name ⊆ motors, effort = tau_M [N m],
-                  |tau_M| <= max_motor_effort; commands merge by name. A motor
-                  whose last command is older than ``motor_command_timeout`` [s]
-                  gets zero torque. Free-running, the commands are polled (taken
-                  at each step, best effort); lockstep, reliable, each one on
-                  arrival.
+                  |tau_M| <= max_motor_effort, stamp = the motor state it
+                  answers; commands merge by name. A motor whose last command
+                  answers a state older than ``motor_command_timeout`` [s of
+                  simulated time] gets zero torque (sim_core: staleness counted
+                  in states, so a machine-wide stall ages nothing). Free-running,
+                  the commands are polled (taken at each step, best effort);
+                  lockstep, reliable, each one on arrival.
   external_torque std_msgs/Float64MultiArray, disturbance torque per joint
                   [N m], |tau| <= max_external_torque; in force until the next.
   payload         std_msgs/Float64MultiArray, [mass at the upper-arm tip (the
@@ -28,6 +30,9 @@ Publishes, once per simulation step:
                   STATUS_FIELDS: the payload [kg], the end-stop torques [N m],
                   1.0 while the plant is stopped by a fault
   /clock          rosgraph_msgs/Clock, simulated time (only with publish_clock)
+  /diagnostics    diagnostic_msgs/DiagnosticArray (vsa_arm_control.diagnostics):
+                  step rate against step_rate, late and missed steps, the age of
+                  each motor's command, the fault, the real-time factor
 Service: ~/reset (std_srvs/Trigger): the initial.* state, no payload, no
   external torque, no commands; clears a fault. The only way out of a fault.
 
@@ -37,10 +42,12 @@ it publishes the last good state with zero velocities, logs the reason
 
 Modes: free-running (default), a wall timer at ``step_rate`` [Hz] advances
 1/step_rate s per tick, stamps are the node clock (simulated time with
-publish_clock). Lockstep: one step per full set of fresh motor commands,
-stamped with the simulated time; while stalled for
+publish_clock). Lockstep: one step per full set of motor commands answering
+the newest state, stamped with the simulated time; while stalled for
 ``lockstep_republish_period`` the state is republished with its unchanged
 stamp (a consumer that integrates per message should skip a repeated stamp).
+joint_sim is the clock: its own timers run on the wall clock, whatever
+use_sim_time says.
 """
 
 import math
@@ -54,6 +61,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from vsa_arm_control.diagnostics import steady_clock
 from vsa_arm_control.ros_common import PolledInputs, clock_ns, declare_model_parameters, \
     float_array, latest_value_qos, named_values, on_demand_publisher, read_joint_state, \
     spin_nodes, stamp_parts
@@ -61,6 +69,7 @@ from vsa_arm_control.ros_parameters import declare_schema, watch_parameters
 from vsa_arm_control.wire import JointStateEncoder
 from .plant import JOINTS, MOTORS
 from .sim_core import SimCore, sim_schema
+from .sim_diagnostics import SimHealth
 
 THROTTLE_S = 2.0
 STATUS_FIELDS = ('payload_upper_arm_tip', 'payload_forearm_tip', 'stop_torque_shoulder',
@@ -83,13 +92,12 @@ class JointSimNode(PolledInputs, Node):
         self.params = declare_model_parameters(self)
         schema = sim_schema(self.params)
         values = declare_schema(self, schema)
-        self.core = SimCore(self.params, values)
+        self.core = SimCore(self.params, values, jit=None if values['use_numba'] else False)
         self.lockstep, self.publish_clock = values['lockstep'], values['publish_clock']
-        self._period_ns = 1e9 / self.core.step_rate
         self._republish_period = values['lockstep_republish_period']
         self._last_step_wall = time.monotonic()
         self._warned = {}                      # topic -> monotonic time of its last warning
-        watch_parameters(self, schema, self.core.configure)
+        watch_parameters(self, schema, self._configure)
         # The two states go out as bytes (vsa_arm_control.wire), every input comes in raw.
         self.pub_joints = self.create_publisher(JointState, 'joint_states', 10)
         self.pub_motors = self.create_publisher(JointState, 'motor_states', 10)
@@ -113,10 +121,12 @@ class JointSimNode(PolledInputs, Node):
                                      lambda raw, t=topic, s=setter: self._on_array(t, s, raw),
                                      10, raw=True)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        wall = steady_clock()          # the clock source runs on wall time
         if self.lockstep:
-            self.create_timer(self._republish_period, self._on_idle)
+            self.create_timer(self._republish_period, self._on_idle, clock=wall)
         else:
-            self.create_timer(1.0 / self.core.step_rate, self._on_timer)
+            self.create_timer(1.0 / self.core.step_rate, self._on_timer, clock=wall)
+        self.health = SimHealth(self, self.core, self.lockstep, values['motor_command_timeout'])
         self._publish()
         self.get_logger().info(
             f'joint_sim: {self.core.step_rate:g} Hz, {values["substeps"]} RK4 sub-steps, '
@@ -138,14 +148,23 @@ class JointSimNode(PolledInputs, Node):
 
     # --- inputs --------------------------------------------------------------
 
+    def _configure(self, values, changed):
+        self.core.configure(values, changed)
+        self.health.configure(values)
+
     def _on_command(self, raw: bytes):
         try:
             msg = read_joint_state(raw)
-            self.core.command(named_values(msg.name, msg.effort, MOTORS, field='effort'),
-                              time.monotonic())
+            efforts = named_values(msg.name, msg.effort, MOTORS, field='effort')
+            index = self.core.command(efforts, msg.stamp_ns)
         except ValueError as err:
             self._warn('motor_command', err)
             return
+        if index is None:
+            self._warn('motor_command', f'{list(efforts)} answer a motor state older than '
+                       f'motor_command_timeout: ignored')
+            return
+        self.health.commanded(efforts, index)
         if self.lockstep and self.core.ready:
             self._step()
 
@@ -175,19 +194,18 @@ class JointSimNode(PolledInputs, Node):
     def _step(self):
         if self._command_sub is not None:
             self.take_polled(self._command_sub)
-        now = time.monotonic()
-        if not self.core.step(now) and self.core.fault:
+        if not self.core.step() and self.core.fault:
             self.get_logger().error(self.core.fault, throttle_duration_sec=THROTTLE_S)
-        self._last_step_wall = now
+        self._last_step_wall = time.monotonic()
         self._publish()
+        self.health.stepped()
 
     def _publish(self):
         core = self.core
         x, out = core.state, core.outputs()
-        if self.lockstep or self.publish_clock:
-            sec, nanosec = stamp_parts(round(core.steps * self._period_ns))
-        else:
-            sec, nanosec = stamp_parts(clock_ns(self.get_clock()))
+        stamp = core.time_ns if self.lockstep or self.publish_clock else clock_ns(self.get_clock())
+        core.published(stamp)
+        sec, nanosec = stamp_parts(stamp)
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
         self.pub_joints.publish(

@@ -11,9 +11,15 @@ owns the Simulation and everything the node would otherwise decide:
   controllers whose clamp exceeds the limit, 1e308 is refused), external
   torque |tau| <= max_external_torque [N m] per joint, payload
   0 <= m <= max_payload [kg] per point mass;
-* commands merge by motor name; free-running, a motor whose last command is
-  older than motor_command_timeout [s] gets zero torque (a disabled drive);
-  lockstep, ``ready`` says when every motor has a command since the last step;
+* commands merge by motor name. A command carries the stamp of the motor
+  state it answers (``published`` tells the core each stamp the node sent);
+  its age is counted in states, not wall time: free-running, a motor whose
+  last command answers none of the last ``command_window`` =
+  motor_command_timeout * step_rate states gets zero torque (a disabled
+  drive). So a starved machine that stalls the whole suite ages nothing,
+  while a controller that falls behind the plant goes stale. An unstamped
+  command (stamp 0) answers the newest state. Lockstep, ``ready`` says when
+  every motor has answered the newest state;
 * stepping with the fault hold: a step that ends in a non-finite or absurd
   state (FAULT_LIMITS) is undone, the plant stops, ``fault`` says why and the
   published state is the last good one with zero velocities and zero applied
@@ -21,14 +27,17 @@ owns the Simulation and everything the node would otherwise decide:
   ``reset`` restarts the plant: the initial state, no payload, no external
   torque, no commands, no fault.
 
-Times are arguments (``now``: a monotonic clock [s]); the simulated time is
-``steps / step_rate`` since construction, never reset.
+The simulated time is ``time_ns``: one period after n steps plus one, never
+reset; the initial state is at one period, not 0 (a zero stamp reads as
+"unstamped" in ROS and in the PIDs).
 """
 
+from collections import deque
 from dataclasses import dataclass
 import math
 
 from vsa_arm_control.parameters import Param, Schema
+from vsa_arm_control.rates import LOOP_RATE_HZ, SIM_SUBSTEPS
 from .integrator import Simulation
 from .plant import MOTORS, NO_PAYLOAD, STATE_NAMES, ArmPlant, ContactParams, EndStopParams, \
     initial_state
@@ -43,14 +52,18 @@ _CONTACT = ContactParams()
 MAX_STOP_FREQUENCY_STEPS = 1.0
 
 JOINT_SIM_SCHEMA = Schema([
-    Param('step_rate', 1000.0, 'simulation steps per second; each advances 1/step_rate s',
+    Param('step_rate', LOOP_RATE_HZ, 'simulation steps per second; each advances 1/step_rate s',
           'Hz', low=1.0, high=20000.0, read_only=True),
-    Param('substeps', 1, 'RK4 sub-steps per simulation step (more for a stiff contact)', '',
+    Param('substeps', SIM_SUBSTEPS, 'RK4 sub-steps per simulation step (more for a stiff contact)', '',
           low=1, high=1000),
-    Param('motor_command_timeout', 0.25, 'a motor command older than this is dropped (zero '
-          'torque, a disabled drive); free-running only', 's', low=1e-3, high=3600.0),
+    Param('motor_command_timeout', 0.25, 'a motor command answering a state more than this '
+          'much simulated time old is dropped (zero torque, a disabled drive); free-running '
+          'only', 's', low=1e-3, high=3600.0),
     Param('lockstep', False, 'step once per full set of motor commands instead of on a wall '
           'timer', read_only=True),
+    Param('use_numba', False, 'compile the RK4 step with numba when installed: ~4x faster '
+          'steps, but ~1 s more start-up and ~100 MB per process (the plain step costs ~1 % '
+          'of a core at 500 Hz); VSA_ARM_JIT=off still disables it', read_only=True),
     Param('lockstep_republish_period', 0.2, 'lockstep: republish the unchanged state after '
           'this long without a step', 's', low=1e-3, high=60.0, read_only=True),
     Param('publish_clock', False, 'publish the simulated time on /clock and stamp with it',
@@ -101,7 +114,7 @@ def sim_schema(params) -> Schema:
             errors.append(f'initial.joint_positions: must lie within the end stops '
                           f'{[round(v, 6) for v in lo]} .. {[round(v, 6) for v in hi]} rad, '
                           f'got {list(q0)}')
-        h = 1.0 / (values.get('step_rate', 1000.0) * values.get('substeps', 1))
+        h = 1.0 / (values.get('step_rate', LOOP_RATE_HZ) * values.get('substeps', SIM_SUBSTEPS))
         steps = stop_frequency_steps(params, values.get('end_stops.stiffness', stops.stiffness), h)
         if max(steps) > MAX_STOP_FREQUENCY_STEPS:
             errors.append(f'end_stops.stiffness: sqrt(k / M_min) h = '
@@ -137,10 +150,24 @@ class SimCore:
         self.values = dict(values)
         self.lockstep = bool(values['lockstep'])
         self.step_rate = float(values['step_rate'])
-        self.steps = 0                       # simulated time = steps / step_rate, never reset
+        self.steps = 0                       # simulated time: see time_ns, never reset
         self.sim = Simulation(self._plant(values, NO_PAYLOAD), 1.0 / self.step_rate,
                               values['substeps'], self._initial(values), jit=jit)
+        self.state_index = -1                # of the newest state published
+        self._state_stamps = {}              # stamp [ns] -> state index, the last window
+        self._stamp_order = deque()
+        self._newest_stamp = None
         self._clear_inputs()
+
+    @property
+    def time_ns(self) -> int:
+        """Simulated time [ns] of the present state: (steps + 1) periods."""
+        return round((self.steps + 1) * 1e9 / self.step_rate)
+
+    @property
+    def command_window(self) -> int:
+        """How many of the newest states a command may answer and still be in force."""
+        return max(1, round(self.values['motor_command_timeout'] * self.step_rate))
 
     # --- configuration ---------------------------------------------------------
 
@@ -171,21 +198,39 @@ class SimCore:
 
     # --- inputs ----------------------------------------------------------------
 
-    def command(self, efforts: dict, now: float):
-        """Motor torques {motor: tau_M [N m]} received at ``now`` [s]; ValueError out of range."""
+    def published(self, stamp_ns: int):
+        """The node published the present state stamped ``stamp_ns`` (a repeat of the
+        newest stamp is the same state)."""
+        if stamp_ns == self._newest_stamp:
+            return
+        self._newest_stamp = stamp_ns
+        self.state_index += 1
+        self._state_stamps[stamp_ns] = self.state_index
+        self._stamp_order.append(stamp_ns)
+        while len(self._stamp_order) > self.command_window:
+            self._state_stamps.pop(self._stamp_order.popleft(), None)
+
+    def command(self, efforts: dict, stamp_ns: int = 0):
+        """Motor torques {motor: tau_M [N m]} answering the state stamped ``stamp_ns``
+        (0: the newest). Returns the index of that state, or None when it is none of the
+        last ``command_window`` (the command is stale and ignored); ValueError out of range."""
         limit = self.values['max_motor_effort']
         bad = {m: v for m, v in efforts.items() if not abs(v) <= limit}
         if bad:
             raise ValueError(f'effort: {bad} outside [-{limit:g}, {limit:g}] N m '
                              f'(max_motor_effort)')
+        index = self.state_index if stamp_ns == 0 else self._state_stamps.get(stamp_ns)
+        if index is None:
+            return None
         for name, effort in efforts.items():
-            self._commands[name] = (float(effort), now)
-        if self.lockstep:
+            self._commands[name] = (float(effort), index)
+        if self.lockstep and index == self.state_index:
             self._fresh.update(efforts)
+        return index
 
     @property
     def ready(self) -> bool:
-        """Lockstep: every motor has a command since the last step."""
+        """Lockstep: every motor has answered the newest state."""
         return len(self._fresh) == len(MOTORS)
 
     def set_external_torque(self, values):
@@ -207,33 +252,33 @@ class SimCore:
                              f'forearm tip) in [{low:g}, {high:g}] {unit}, got {v}')
         return tuple(v)
 
-    def _motor_torques(self, now):
+    def _motor_torques(self):
         if self.lockstep:
             return tuple(self._commands[m][0] if m in self._commands else 0.0 for m in MOTORS)
-        oldest = now - self.values['motor_command_timeout']
+        oldest = self.state_index - self.command_window
         out = []
         for m in MOTORS:
             cmd = self._commands.get(m)
-            out.append(cmd[0] if cmd is not None and cmd[1] >= oldest else 0.0)
+            out.append(cmd[0] if cmd is not None and cmd[1] > oldest else 0.0)
         return tuple(out)
 
     # --- stepping --------------------------------------------------------------
 
-    def step(self, now: float) -> bool:
+    def step(self) -> bool:
         """Advance one step (1/step_rate s); False when the plant is stopped by a fault."""
+        torques = self._motor_torques()
         self.steps += 1
         self._fresh.clear()
         if self.fault:
             return False
         before = self.sim.x
-        torques = self._motor_torques(now)
         x = self.sim.step(torques + self.external)
         problem = self._state_problem(x)
         if problem is None:
             self.applied = self.sim.plant.saturate(torques)
             return True
         self.sim.x = before
-        self.fault = (f'plant stopped at t = {self.steps / self.step_rate:.3f} s: {problem}; '
+        self.fault = (f'plant stopped at t = {self.time_ns * 1e-9:.3f} s: {problem}; '
                       f'holding the last good state, ~/reset restarts it')
         self.applied = (0.0, 0.0, 0.0, 0.0)
         return False
@@ -269,8 +314,8 @@ class SimCore:
         return self.sim.plant.outputs(self.state)
 
     def _clear_inputs(self):
-        self._commands = {}           # motor -> (tau_M [N m], receipt time [s])
-        self._fresh = set()           # lockstep: motors commanded since the last step
+        self._commands = {}           # motor -> (tau_M [N m], index of the state it answers)
+        self._fresh = set()           # lockstep: motors that answered the newest state
         self.external = (0.0, 0.0)
         self.applied = (0.0, 0.0, 0.0, 0.0)
         self.fault = ''

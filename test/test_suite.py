@@ -1,0 +1,68 @@
+"""The suite's nodes, process layouts and lockstep parameters (vsa_arm_bringup.suite).
+
+Pins: the default layout is a control process (decoupler, one PID per
+motor) and a plant process, the plant last in start order; single is one
+process of all six; per-node one each, the plant last; an unknown layout is
+refused; lockstep gives the plant lockstep + publish_clock, the decoupler and
+the PIDs the plant's time (time_source), any other node use_sim_time,
+keeping each node's own parameters; a group's command
+runs node_group with one --node per spec, the namespace remap and the
+params files in order (hold on request); node_group refuses a malformed
+entry and exits 0 without starting ROS when its hold is called off.
+"""
+
+import subprocess
+import sys
+
+import pytest
+
+from vsa_arm_bringup.node_group import node_classes
+from vsa_arm_bringup.suite import NodeSpec, SIM_TIME, group_command, lockstep, \
+    process_groups, suite
+from vsa_arm_control.model import MOTORS
+
+
+def names(groups):
+    return {g: [s.name for s in specs] for g, specs in groups.items()}
+
+
+def test_layouts():
+    control = ['decoupler'] + [f'{m}_pid' for m in MOTORS]
+    two = process_groups()
+    assert list(two) == ['control', 'plant']              # start order: the plant last
+    assert names(two) == {'control': control, 'plant': ['joint_sim']}
+    assert names(process_groups('single')) == {'suite': control + ['joint_sim']}
+    per_node = process_groups('per-node')
+    assert list(per_node) == control + ['joint_sim']
+    assert all(len(specs) == 1 for specs in per_node.values())
+    with pytest.raises(ValueError, match='layout must be one of two, single, per-node'):
+        process_groups('three')
+
+
+def test_lockstep_parameters():
+    specs = {s.name: s.parameters for s in lockstep(suite())}
+    assert specs['joint_sim'] == {'lockstep': True, 'publish_clock': True}
+    assert specs['decoupler'] == {'time_source': 'joint_states'}
+    assert specs['elbow_m2_pid'] == {'motor': 'elbow_m2', 'time_source': 'motor_states'}
+    assert [s.parameters for s in suite()][0] == {}     # the originals are untouched
+    assert lockstep([NodeSpec('other', 'm', 'C')])[0].parameters == SIM_TIME
+
+
+def test_group_command():
+    specs = process_groups()['control'][:2]
+    argv = group_command(specs, '/arm', ['a.yaml', 'b.yaml'], hold=True)
+    assert argv[:4] == [sys.executable, '-m', 'vsa_arm_bringup.node_group', '--hold']
+    assert argv[4:8] == ['--node', 'decoupler=vsa_arm_control.decoupler_node:DecouplerNode',
+                         '--node', 'shoulder_m1_pid=vsa_arm_control.motor_pid_node:MotorPidNode']
+    assert argv[8:] == ['--ros-args', '-r', '__ns:=/arm', '--params-file', 'a.yaml',
+                        '--params-file', 'b.yaml']
+    assert '--hold' not in group_command(specs, '/arm', [])
+
+
+def test_node_group_entries_and_a_called_off_hold():
+    assert node_classes(['x=vsa_arm_bringup.suite:NodeSpec'])[0][0] == 'x'
+    with pytest.raises(SystemExit, match='NAME=MODULE:CLASS'):
+        node_classes(['decoupler'])
+    argv = group_command(process_groups()['plant'], '/arm', [], hold=True)
+    done = subprocess.run(argv, input=b'', capture_output=True, timeout=60)
+    assert done.returncode == 0 and b'joint_sim' not in done.stderr   # no node ever started

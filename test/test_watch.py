@@ -1,0 +1,77 @@
+"""The launcher's judgement of /diagnostics (vsa_arm_bringup.watch), pure.
+
+Pins: the loop figures are the plant's newest report over a full window
+(a level-change report over a few ms is not the loop rate); missed cycles
+are warned about, named per node, only above 1 % of at least 500 cycles and
+at most once per warn period; a real-time factor below 0.99 is warned about;
+a node silent for silence_timeout is stalled once, again only after it spoke
+and fell silent anew; one naming a stale input for stale_timeout is
+stalled once per run of staleness; a node that never reported is never
+judged; forget() starts a node afresh.
+"""
+
+from vsa_arm_bringup.watch import SuiteWatch
+
+
+def values(cycles=0, missed=0, window=1.0, rate=500.0, rtf=1.0, stale='', nominal='500'):
+    return {'cycles_total': str(cycles), 'missed_cycles_total': str(missed),
+            'window_s': str(window), 'rate_achieved_hz': str(rate), 'rate_nominal_hz': nominal,
+            'real_time_factor': str(rtf), 'stale_inputs': stale}
+
+
+def test_loop_figures_come_from_full_windows_of_the_plant():
+    w = SuiteWatch(['joint_sim'])
+    assert w.loop() is None
+    w.update(0.0, 'decoupler', 0, 'running', values(rate=250.0))
+    assert w.loop() is None
+    w.update(1.0, 'joint_sim', 0, 'running', values(rate=498.5, rtf=0.997))
+    w.update(1.01, 'joint_sim', 1, '1 missed', values(rate=700.0, window=0.01, rtf=1.4))
+    assert w.loop() == (498.5, 500.0, 0.997)
+    w.update(2.0, 'joint_sim', 0, 'running', values(rate=1500.0, nominal='', rtf=3.0))
+    assert w.loop() == (1500.0, None, 3.0)
+
+
+def test_missed_cycles_warn_above_one_percent_per_node_throttled():
+    w = SuiteWatch(['joint_sim'], warn_period=10.0)
+    w.update(0.0, 'joint_sim', 0, '', values(0, 0))
+    w.update(0.0, 'decoupler', 0, '', values(0, 0))
+    w.update(1.0, 'joint_sim', 1, '', values(200, 5))          # 5 of 205: too few cycles yet
+    assert w.warnings(1.0) == []
+    w.update(2.0, 'joint_sim', 1, '', values(495, 10))         # 10 of 505: 2 %
+    w.update(2.0, 'decoupler', 0, '', values(500, 2))          # 0.4 %: tolerated
+    lines = w.warnings(2.0)
+    assert len(lines) == 1 and 'missed loop cycles (joint_sim 10 of 505)' in lines[0]
+    w.update(3.0, 'joint_sim', 1, '', values(990, 30))
+    assert w.warnings(3.0) == []                               # throttled
+    assert 'joint_sim 20 of 515' in w.warnings(12.0)[0]
+
+
+def test_a_slow_simulation_is_warned_about():
+    w = SuiteWatch(['joint_sim'])
+    w.update(1.0, 'joint_sim', 0, '', values(rtf=0.995))
+    assert w.warnings(1.0) == []
+    w.update(2.0, 'joint_sim', 0, '', values(rtf=0.48, nominal=''))
+    assert w.warnings(2.0) == ['simulated time runs slower than real time (0.48x)']
+
+
+def test_silence_and_persistent_staleness_stall_once():
+    w = SuiteWatch(['joint_sim'], silence_timeout=3.0, stale_timeout=6.0)
+    assert w.stalled(100.0) == []                                # nobody reported yet
+    w.update(0.0, 'joint_sim', 0, 'running', values())
+    w.update(0.0, 'shoulder_m1_pid', 2, 'motor_states stale: 0.2 s old', values(stale='x'))
+    assert w.stalled(2.9) == []
+    assert w.stalled(3.0) == [('joint_sim', 'no /diagnostics for 3.0 s'),
+                              ('shoulder_m1_pid', 'no /diagnostics for 3.0 s')]
+    assert w.stalled(4.0) == []                                  # named once
+    for t in range(5, 12):                                       # it speaks again, still stale
+        w.update(float(t), 'shoulder_m1_pid', 2, 'motor_states stale: 5 s old',
+                 values(stale='motor_states'))
+    assert w.stalled(10.0) == []                                 # stale since 5 s
+    assert w.stalled(11.0) == [('shoulder_m1_pid', 'motor_states stale: 5 s old (for 6.0 s)')]
+    assert w.stalled(11.5) == []
+    w.update(12.0, 'shoulder_m1_pid', 0, 'running', values())    # recovered ...
+    w.update(13.0, 'shoulder_m1_pid', 2, 'stale again', values(stale='motor_states'))
+    w.update(19.0, 'shoulder_m1_pid', 2, 'stale again', values(stale='motor_states'))
+    assert w.stalled(19.0) == [('shoulder_m1_pid', 'stale again (for 6.0 s)')]
+    w.forget('shoulder_m1_pid')
+    assert 'shoulder_m1_pid' not in w.nodes and w.stalled(30.0) == []
