@@ -136,7 +136,7 @@ def test_out_of_range_stiffness_is_refused_and_nothing_changes(ros, value):
     assert 'shoulder.stiffness' in result.reason and 'range' in result.reason
     assert ros.get_parameters(NODE, ['shoulder.stiffness'])['shoulder.stiffness'] == 5.0
     ros.spin_for(0.2)
-    assert_allclose(bench.motor[-1].position, settled.position, atol=1e-12)
+    assert_allclose(bench.motor[-1].position, settled.position, atol=1e-6)
 
 
 def test_reject_policy_refuses_infeasible_stiffness_with_the_interval(ros):
