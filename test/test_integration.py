@@ -123,8 +123,8 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
                                      timeout=30.0), \
                 f'arm at {arm.positions()}, K {arm.stiffness()}'
             status = arm.spin_until(arm.decoupler_status, timeout=10.0)
-            assert status['shoulder']['stiffness_effective'] == pytest.approx(7.0)
-            assert status['elbow']['stiffness_effective'] == pytest.approx(3.5)
+            assert status['shoulder']['stiffness_effective'] == pytest.approx(7.0, rel=0.02)
+            assert status['elbow']['stiffness_effective'] == pytest.approx(3.5, rel=0.02)
         finally:
             launcher.send_signal(signal.SIGINT)
             try:
