@@ -92,6 +92,7 @@ class Launched:
                                      stderr=subprocess.DEVNULL)
         self.arm = ArmClient()
         self.arm.wait_until_ready(timeout=60.0)
+        self.arm.stream('decoupler/status', Float64MultiArray)
         self.rows = []
         self.arm.node.create_subscription(JointState, 'joint_states', self._on_state, 100)
         self.Float64MultiArray, self.JointState = Float64MultiArray, JointState
@@ -113,8 +114,10 @@ class Launched:
             during(t0)
         self.arm.spin_until(lambda: time.monotonic() - t0 >= seconds, timeout=seconds + 5.0)
         r = np.array(self.rows)
-        return ex.Record(r[:, 0] - t0, r[:, 1:3], r[:, 3:5], np.full(len(r), np.inf),
-                         tuple(self.arm.stiffness() or (math.nan, math.nan)))
+        status = self.arm.decoupler_status() or {}
+        used = tuple(status.get(j, {}).get('stiffness_effective', math.nan)
+                     for j in ('shoulder', 'elbow'))
+        return ex.Record(r[:, 0] - t0, r[:, 1:3], r[:, 3:5], np.full(len(r), np.inf), used)
 
     def topic(self, name, data):
         self.arm.publish(name, self.Float64MultiArray(data=[float(v) for v in data]))
