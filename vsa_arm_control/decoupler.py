@@ -163,6 +163,7 @@ class JointStatus(NamedTuple):
     flags: int                  # FLAG_* bits
     tension_margin: float       # N, least tendon tension at the commanded equilibrium - min
     load_estimate: float        # N m, the integral load estimate T_i
+    stiffness_aimed: float = 0.0  # N m/rad, where K is going (K_d, or what the load needs)
 
 
 class Decoupler:
@@ -383,13 +384,18 @@ class Decoupler:
                         lim.upper[j] + EQUILIBRIUM_MARGIN)
             theta += decouple(p, phi_d, k, 0.0)
             springs.append((k, tau_s, k_acc[j] / (2.0 * s.a * rs * rj * rj)))
-            flags = (FLAG_STIFFNESS_ADJUSTED if abs(k - self.stiffness_requested[j]) > 1e-9
-                     else 0) | (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
+            # Adjusted: the K aimed for (the reference's target, or a raise on top of the
+            # reference) is not K_d; a ramp towards K_d is not an adjustment.
+            aimed = max(self.reference.target[2 + j], k)
+            adjusted = self._stiffness_raise[j] > 1e-9 or \
+                abs(self.reference.target[2 + j] - self.stiffness_requested[j]) > 1e-9
+            flags = (FLAG_STIFFNESS_ADJUSTED if adjusted else 0) | \
+                (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
                 (FLAG_HOLDING if self.holding else 0) | (FLAG_SATURATED if saturated else 0)
             least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
             status.append(JointStatus(q_r[j], self.stiffness_requested[j], k, interval[0],
                                       interval[1], flags, least - cfg.min_tension,
-                                      self.load_estimate[j]))
+                                      self.load_estimate[j], aimed))
         # theta_dot_d: differenced over at least RATE_DT_MIN (an update right after
         # another must not turn a small change into a huge velocity feed-forward).
         if self._theta_prev is None:

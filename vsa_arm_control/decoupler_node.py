@@ -199,7 +199,7 @@ class DecouplerNode(PolledInputs, Node):
             if st.flags & 1:
                 self._warn(f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not '
                            f'feasible under the present load (feasible [{st.stiffness_min:.3g}'
-                           f', {st.stiffness_max:.3g}]); using {st.stiffness_effective:.3g}')
+                           f', {st.stiffness_max:.3g}]); raised to {st.stiffness_aimed:.3g}')
         self.motor_pub.publish(self._motor_setpoint.encode(
             *stamp_parts(clock_ns(self.get_clock())), targets.theta, targets.theta_rate,
             targets.effort))
@@ -210,7 +210,7 @@ class DecouplerNode(PolledInputs, Node):
 
 def status_message(joints, status) -> Float64MultiArray:
     """decoupler/status: STATUS_FIELDS per joint, layout labels say so."""
-    rows = [float(v) for st in status for v in st]
+    rows = [float(v) for st in status for v in st[:len(STATUS_FIELDS)]]
     msg = float_array(rows)
     n = len(STATUS_FIELDS)
     msg.layout.dim = [
