@@ -9,9 +9,11 @@ Default config, both joints controlled, gravity on (vsa_arm_sim.experiments):
 * a 1 rad, 4 s sine at K >= 4: RMS error <= 0.03 rad after the first period;
 * 0.5 kg released onto the upper-arm tip at 80 deg: back within 0.01 rad in
   <= 2 s at K = 4 and 8;
-* an 8 N m, 50 ms shoulder pulse anywhere in the feasible stiffness range:
-  the arm comes back to rest at its setpoint (no limit cycle) and both tendons
-  are taut again within 1 s;
+* an 8 N m, 50 ms shoulder pulse, and a 20 N m push for 1 s (the arm is held
+  at its end stop), anywhere in the feasible stiffness range: the arm comes
+  back to rest at its setpoint (no limit cycle) and both tendons are taut
+  again within 1 s of the end of the push; after the long push it returns no
+  faster than its reference velocity limit allows (no fling);
 * with the damping switched off the arm rings, which is why it exists.
 """
 
@@ -54,14 +56,28 @@ def test_unknown_tip_load_is_rejected_within_2_s(stiffness):
 
 
 @pytest.mark.parametrize('stiffness', [0.6, 4.0, 10.0])
-@pytest.mark.parametrize('torque', [8.0, -8.0])
-def test_shoulder_pulse_ends_at_rest_with_taut_tendons(stiffness, torque):
+@pytest.mark.parametrize('torque,duration', [(8.0, 0.05), (-8.0, 0.05), (20.0, 1.0),
+                                             (-20.0, 1.0)])
+def test_shoulder_push_ends_at_rest_with_taut_tendons(stiffness, torque, duration):
     q = (0.5, 0.0)
-    r = ex.pulse(0, torque, 0.05, q, (stiffness, 5.0), seconds=5.0)
+    r = ex.pulse(0, torque, duration, q, (stiffness, 5.0), seconds=5.0)
     tail = r.t >= r.t[-1] - 1.0
     assert np.max(np.abs(r.q[tail] - q)) <= 0.01
     assert np.max(np.abs(r.dq[tail])) <= 0.05
-    assert ex.time_taut_again(r.t, r.tension_min, 0.05) <= 1.0
+    assert ex.time_taut_again(r.t, r.tension_min, duration) <= 1.0
+
+
+@pytest.mark.parametrize('torque', [20.0, -20.0])
+def test_a_long_push_is_given_way_to_and_the_arm_comes_back_without_a_fling(torque):
+    q = (0.5, 0.0)
+    r = ex.pulse(0, torque, 1.0, q, (4.0, 5.0), seconds=3.0)
+    pushed = r.t < 1.0
+    assert np.max(np.abs(r.q[pushed, 0] - q[0])) > 1.4      # it reached the end stop
+    after = r.t >= 1.0
+    # The spring gave way during the push: released, the arm comes back at a few rad/s
+    # (not the 10-13 rad/s of a wound-up spring) and stops at its setpoint.
+    assert np.max(np.abs(r.dq[after, 0])) < 6.0
+    assert np.max(np.sign(torque) * (q[0] - r.q[after, 0])) < 0.05
 
 
 def test_without_damping_the_arm_rings():

@@ -4,10 +4,12 @@ It starts holding the measured position at the stiffness the motors give; at
 rest its motor targets are eq. 15 for the reference and the gravity load, with
 the spring load Rs F as feed-forward torque; setpoints outside the joint
 limits are refused; an infeasible K_d is raised (and flagged) into the
-interval that keeps both tendons at the minimum tension; a load it does not
+interval that keeps both tendons at the minimum tension, and a later higher
+K_d is used as it is (the load's floor does not add to it); a load it does not
 model is learnt by the integral, clamped, and not during a swing; the damping
-it injects follows the design rule and is bounded; a setpoint timeout holds
-the reference where it is.
+it injects follows the design rule and is bounded; a push the motors cannot
+hold makes the reference slip with the arm, and a long one is given way to; a
+setpoint timeout holds the reference where it is.
 """
 
 from dataclasses import replace
@@ -88,6 +90,49 @@ def test_infeasible_stiffness_is_raised_to_keep_the_minimum_tension():
     assert status[0].tension_margin == pytest.approx(0.0, abs=0.05)
     th = targets.theta[:2]
     assert min(model.tendon_tensions(P, 1.2, *th)) == pytest.approx(3.0, abs=0.05)
+
+
+def test_a_higher_stiffness_after_a_raise_is_used_as_it_is_not_on_top_of_the_raise():
+    core = started()
+    core.set_stiffness(0.0, (1.0, 5.0))
+    core.set_joint_setpoint(0.0, (1.2, 0.0))
+    (_, status, _), t = settle(core, seconds=6.0)
+    assert status[0].stiffness_effective > 1.5                  # raised for the load
+    core.set_stiffness(t, (7.0, 5.0))
+    used = []
+    t_end = t + 4.0
+    while t < t_end:
+        (q, dq, _), _ = core.reference.sample(t)
+        _, status, _ = core.update(t, q, dq)
+        used.append(status[0].stiffness_effective)
+        t += 0.002
+    assert max(used) <= 7.0 + 1e-6 and used[-1] == pytest.approx(7.0)
+
+
+def _held(core, t, q, seconds, dt=0.002):
+    """Update with the arm held still at q (a push) for ``seconds``."""
+    for _ in range(int(round(seconds / dt))):
+        out = core.update(t, q, (0.0, 0.0))
+        t += dt
+    return out, t
+
+
+def test_a_push_beyond_what_the_motors_hold_makes_the_reference_slip_with_the_arm():
+    core = started(q=(0.5, 0.0), theta=(1.0, 1.0, 1.0, 1.0))
+    core.set_stiffness(0.0, (4.0, 5.0))
+    _, t = settle(core, seconds=3.0)
+    (targets, status, _), t = _held(core, t, (-1.5, 0.0), 0.01)
+    # the reference has left the setpoint towards the arm
+    assert -1.5 < status[0].q_command < 0.4
+    # ... and the longer the push, the less the spring is wound up (the clutch gives
+    # way): the spring torque K (phi_d - q) asked of the motors falls
+    early = status[0].stiffness_effective * (_equilibrium_of(targets, 0) + 1.5)
+    (targets, status, _), t = _held(core, t, (-1.5, 0.0), 1.0)
+    late = status[0].stiffness_effective * (_equilibrium_of(targets, 0) + 1.5)
+    assert late < 0.5 * early
+    # released (the arm follows its reference again) it plans back to the setpoint
+    (_, status, _), t = settle(core, seconds=4.0, t0=t)
+    assert status[0].q_command == pytest.approx(0.5, abs=1e-6)
 
 
 def test_an_unknown_load_is_learnt_by_the_clamped_integral():

@@ -25,23 +25,25 @@ DL_MIN, DL_MAX = min_stretch(P, 3.0), 0.06
 
 
 def test_a_commanded_torque_inside_the_windows_moves_the_equilibrium_by_torque_over_k():
-    tau, phi, saturated = spring_command(P, K, 0.49, 0.5, 0.3, DL_MIN, DL_MAX)
-    assert phi == pytest.approx(0.5 + 0.3 / K) and not saturated
+    tau, phi, saturated, slip = spring_command(P, K, 0.49, 0.5, 0.3, DL_MIN, DL_MAX)
+    assert phi == pytest.approx(0.5 + 0.3 / K) and not saturated and slip is None
     assert tau == pytest.approx(K * 0.01 + 0.3)
 
 
 def test_the_commanded_torque_is_clipped_to_the_taut_window():
     w = taut_window(P, K, DL_MIN)
-    tau, phi, saturated = spring_command(P, K, 0.5, 0.5, 10.0, DL_MIN, DL_MAX)
-    assert saturated and phi == pytest.approx(0.5 + w / K)
+    tau, phi, saturated, slip = spring_command(P, K, 0.5, 0.5, 10.0, DL_MIN, DL_MAX)
+    assert saturated and slip is None and phi == pytest.approx(0.5 + w / K)
     th1, th2 = decouple(P, phi, K, 0.0)
     assert min(model.tendon_stretch(P.actuator, 0.5, th1, th2)) == pytest.approx(DL_MIN)
 
 
-def test_beyond_what_the_motors_hold_the_equilibrium_yields_to_the_link():
+def test_beyond_what_the_motors_hold_the_equilibrium_yields_and_the_reference_slips():
     w = tension_window(P, K, DL_MAX)
-    tau, phi, saturated = spring_command(P, K, -1.5, 0.5, 0.0, DL_MIN, DL_MAX)
+    tau, phi, saturated, slip = spring_command(P, K, -1.5, 0.5, 0.2, DL_MIN, DL_MAX)
     assert saturated and tau == pytest.approx(w) and phi == pytest.approx(-1.5 + w / K)
+    # From the slipped reference the same command is exactly the held torque.
+    assert K * (slip - -1.5) + 0.2 == pytest.approx(w)
 
 
 @pytest.mark.parametrize('phase', [0.0, 0.7, 1.5, 3.0])

@@ -38,13 +38,27 @@ def test_p_step(setpoint, measurement, expected):
 
 
 def test_the_p_term_error_is_clamped_so_large_errors_close_at_a_bounded_speed():
-    pid = pid_with(p=800.0, d=13.0, proportional_error_limit=0.05)
+    pid = pid_with(p=800.0, d=13.0, proportional_error_limit=0.05, braking_deceleration=0.0)
     assert pid.update(1.0, 0.0, 1e-3, 0.0, 0.0) == pytest.approx(800.0 * 0.05)
     assert pid.terms.error == 1.0                         # the error itself is reported
     # at the clamp the P term balances the D term at p e_max / d = 3.08 rad/s
     assert pid.update(1.0, 0.0, 1e-3, 0.0, 40.0 / 13.0) == pytest.approx(0.0)
     assert pid_with(p=800.0, proportional_error_limit=0.05).update(0.01, 0.0, 1e-3) == \
         pytest.approx(8.0)                                # inside it: plain P
+
+
+@pytest.mark.parametrize('error', [0.06, 1.0, -3.0])
+def test_beyond_the_linear_range_a_large_error_closes_at_a_speed_it_can_brake_from(error):
+    a, v0 = 40.0, 800.0 * 0.05 / 13.0
+    pid = pid_with(p=800.0, d=13.0, proportional_error_limit=0.05, braking_deceleration=a)
+    speed = math.sqrt(v0 ** 2 + 2.0 * a * (abs(error) - 0.05))    # v^2 = v0^2 + 2 a s
+    # the P term balances the D term at that closing speed (towards the target)
+    assert pid.update(error, 0.0, 1e-3, 0.0, math.copysign(speed, error)) == \
+        pytest.approx(0.0, abs=1e-9)
+    assert abs(pid.terms.p) > 800.0 * 0.05                   # more than the clamp alone
+    # continuous where the linear range ends
+    edge = pid_with(p=800.0, d=13.0, proportional_error_limit=0.05, braking_deceleration=a)
+    assert edge.update(0.05 + 1e-9, 0.0, 1e-3) == pytest.approx(40.0, rel=1e-6)
 
 
 def test_pi_step_integrates_after_each_sample():

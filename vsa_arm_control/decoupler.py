@@ -37,9 +37,10 @@ from dataclasses import dataclass, field, fields, replace
 from typing import NamedTuple
 
 from .equilibrium import decouple, feasible_stiffness, half_stretch, max_tension, \
-    min_stretch, nearest_feasible, stiffness_of_motors
-from .impedance import bounded_damping, equilibrium_acceleration_max, \
-    injected_damping, load_integral_rate, motor_feedforward, spring_command
+    min_stretch, nearest_feasible, stiffness_of_motors, taut_window
+from .impedance import INTEGRAL_ERROR_BAND, bounded_damping, clutch_give, \
+    equilibrium_acceleration_max, injected_damping, load_integral_rate, motor_feedforward, \
+    spring_command
 from .model import ArmParams, gravity_torques, inverse_dynamics, mass_matrix, spring_force, \
     spring_stretch
 from .parameters import Param, Schema
@@ -89,6 +90,10 @@ CONFIG_SCHEMA = Schema([
           low=0.001, high=10.0),
     Param('torque_margin', 0.1, 'spring torque kept free for feedback when choosing the '
           'feasible stiffness', 'N m', low=0.0, high=20.0),
+    Param('yield_time', 0.2, 'a push the motors cannot hold is given way to (the reference '
+          'slips with the arm); the torque resisted falls from what the motors hold to what '
+          'keeps both tendons taut with this time constant; 0 = at once', 's', low=0.0,
+          high=100.0),
     Param('motor_torque_reserve', 0.3, 'fraction of the motor torque limit kept for motion '
           '(the rest may hold spring tension)', low=0.0, high=0.9),
     Param('trajectory.max_velocity', list(_LIMITS.velocity), 'joint velocity limits',
@@ -126,6 +131,7 @@ class DecouplerConfig:
     deflection_budget: float = 0.1         # rad
     jerk_time: float = 0.1                 # s
     motor_torque_reserve: float = 0.3      # fraction of the motor torque limit
+    yield_time: float = 0.2                # s
     limits: Limits = field(default_factory=Limits)
     setpoint_timeout: float = 0.0          # s, 0 = latch
 
@@ -178,6 +184,8 @@ class Decoupler:
         self.load_estimate = [0.0, 0.0]
         self.holding = False
         self._stiffness_raise = [0.0, 0.0]   # N m/rad, K used above the reference's
+        self._k_reference = [None, None]     # N m/rad, the reference's K last update
+        self._give = [1.0, 1.0]              # clutch g per joint (impedance.clutch_give)
         self._inertial = None                # N m, low-passed inertial feed-forward
         self._intervals = [None, None]       # feasible K interval per joint, last update
         self.problems = []                   # (key, text) for the node to log
@@ -239,7 +247,7 @@ class Decoupler:
         if self.started:
             self._replan(t, self.reference.target[:2], None)
 
-    def _replan(self, t, q_target, velocity):
+    def _replan(self, t, q_target, velocity, moved=None):
         (q_now, _, _), (k_now, _) = self.reference.sample(t)
         # A move to a new position raises K along its path before it starts; a stream
         # (setpoints with a velocity) keeps K_d and relies on the raise in update().
@@ -247,7 +255,7 @@ class Decoupler:
         k_path = self.stiffness_requested if streaming else self.path_stiffness(q_now, q_target)
         k_target = [max(k, k_min) for k, k_min in zip(self.stiffness_requested, k_path)]
         limits = self.motion_limits([min(a, b) for a, b in zip(k_now, k_target)])
-        if not self.reference.set_target(t, q_target, k_target, velocity, limits):
+        if not self.reference.set_target(t, q_target, k_target, velocity, limits, moved):
             self.problems.append(('plan', f'no trajectory to q = {list(q_target)} rad, K = '
                                   f'{[round(k, 3) for k in k_target]} N m/rad within the '
                                   'limits; the previous plan goes on'))
@@ -362,7 +370,7 @@ class Decoupler:
         dl_max = spring_stretch(s, max_tension(p, cfg.motor_torque_reserve))
         phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve)
         lim, passive = p.limits, (p.upper_arm.damping, p.forearm.damping)
-        theta, status, springs = [], [], []
+        theta, status, springs, slips = [], [], [], {}
         for j in range(2):
             load = tau_ff[j] + self.load_estimate[j]
             k, interval = self._stiffness(j, k_r[j], load, dt)
@@ -371,9 +379,16 @@ class Decoupler:
             d_inj = injected_damping(k, m_jj, passive[j], cfg.damping_ratio,
                                      cfg.motor_bandwidth)
             d_eff = bounded_damping(d_inj, k, m_jj, e, de, phi_acc_max)
-            tau_s, phi_d, saturated = spring_command(p, k, q[j], q_r[j], load - d_eff * de,
-                                                     dl_min, dl_max)
+            tau_s, phi_d, saturated, q_slip = spring_command(
+                p, k, q[j], q_r[j], load - d_eff * de, dl_min, dl_max, self._give[j])
+            if q_slip is not None:
+                slips[j] = q_slip
             inside = lim.lower[j] <= q[j] <= lim.upper[j]
+            # A push (not a load the integral learns: beyond its error band or the
+            # limits) that takes a tendon below its minimum tension is given way to.
+            pushed = (abs(e) > INTEGRAL_ERROR_BAND or not inside) and \
+                abs(tau_s) > taut_window(p, k, dl_min) + 1e-9
+            self._give[j] = clutch_give(self._give[j], pushed, dt, cfg.yield_time)
             rate = load_integral_rate(k, e, de, inside, m_jj, passive[j] + d_eff,
                                       cfg.load_integral_time)
             bound = cfg.load_integral_limit
@@ -396,6 +411,10 @@ class Decoupler:
             status.append(JointStatus(q_r[j], self.stiffness_requested[j], k, interval[0],
                                       interval[1], flags, least - cfg.min_tension,
                                       self.load_estimate[j], aimed))
+        if slips:
+            # Pushed beyond what the motors hold: the reference moves with the arm and
+            # plans back to the target from there (impedance.spring_command).
+            self._replan(t, self.reference.target[:2], None, slips)
         # theta_dot_d: differenced over at least RATE_DT_MIN (an update right after
         # another must not turn a small change into a huge velocity feed-forward).
         if self._theta_prev is None:
@@ -414,9 +433,14 @@ class Decoupler:
         """(K used, feasible interval) for joint j: the reference's K, plus what the present
         load needs beyond it, added at the stiffness rate limit and given back at
         stiffness_relax_rate (a periodic motion that needs it for part of its cycle does
-        not pump K up and down)."""
+        not pump K up and down). A rise of the reference's K uses up the raise first, so
+        a higher K_d is not added on top of it."""
         cfg = self.config
         interval = self._intervals[j] = self.feasible_interval(load)
+        prev = self._k_reference[j]
+        self._k_reference[j] = k_r
+        if prev is not None and k_r > prev:
+            self._stiffness_raise[j] = max(self._stiffness_raise[j] - (k_r - prev), 0.0)
         raise_to = max(nearest_feasible(k_r, interval) - k_r, 0.0)
         up, down = cfg.limits.stiffness_rate[j] * dt, cfg.stiffness_relax_rate * dt
         self._stiffness_raise[j] += min(max(raise_to - self._stiffness_raise[j], -down), up)

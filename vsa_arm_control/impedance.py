@@ -8,7 +8,16 @@ commanded is
 
 and the commanded equilibrium phi_d = q_r + tau_c / K, unless the whole spring
 torque K (q_r - q) + tau_c would exceed what the motors hold, W_hold(K): then
-the equilibrium yields to the link, phi_d = q +- W_hold / K.
+the equilibrium yields to the link, phi_d = q +- W / K, and the reference
+slips to where that is the whole spring torque, q_r = q + (+-W - tau_c) / K:
+a push the motors cannot hold moves the reference with it (a slip clutch), and
+once released the arm returns along a planned trajectory. The clutch torque W
+starts at W_hold and, the longer the push lasts, gives way towards W_taut
+(W = W_taut + g (W_hold - W_taut), g falling as exp(-t / yield_time) while a
+push holds the spring torque beyond W_taut and recovering once it is back
+inside): a long push does not leave the spring wound up to fling the arm back
+on release. A push is what the load integral does not learn: an error beyond
+INTEGRAL_ERROR_BAND or a joint outside its limits.
 """
 
 import math
@@ -58,17 +67,28 @@ def bounded_damping(d_inj, k, m_jj, e, de, phi_acc_max) -> float:
     return d_inj if d_inj * envelope <= tau_max else tau_max / envelope
 
 
-def spring_command(params: ArmParams, k, q, q_r, commanded, dl_min, dl_max):
-    """(tau_s, phi_d, saturated): the spring torque [N m] and equilibrium [rad] the
-    motors are asked for, from the commanded torque, within the tension windows."""
+def spring_command(params: ArmParams, k, q, q_r, commanded, dl_min, dl_max, give=1.0):
+    """(tau_s, phi_d, saturated, q_slip): the spring torque [N m] and equilibrium [rad]
+    the motors are asked for, from the commanded torque, within the tension windows;
+    q_slip [rad] is where the reference slips to when the spring torque would exceed
+    the clutch torque (``give`` in [0, 1] of the way from W_taut to W_hold), else None."""
     w_taut = max(taut_window(params, k, dl_min), 0.0)
     tau_c = min(max(commanded, -w_taut), w_taut)
     w_hold = max(tension_window(params, k, dl_max), 0.0)
+    w_hold = min(w_taut, w_hold) + give * max(w_hold - w_taut, 0.0)
     total = k * (q_r - q) + tau_c
     if abs(total) > w_hold:
         tau_s = math.copysign(w_hold, total)
-        return tau_s, q + tau_s / k, True
-    return total, q_r + tau_c / k, tau_c != commanded
+        return tau_s, q + tau_s / k, True, q + (tau_s - tau_c) / k
+    return total, q_r + tau_c / k, tau_c != commanded, None
+
+
+def clutch_give(give, beyond_taut, dt, yield_time) -> float:
+    """The clutch's g in [0, 1] after dt [s]: falling as exp(-t / yield_time) while the
+    spring torque is beyond the taut window (a tendon below its minimum tension), coming
+    back at the same rate once it is inside (yield_time 0: g = 0 beyond it)."""
+    decay = math.exp(-dt / yield_time) if yield_time > 0.0 else 0.0
+    return give * decay if beyond_taut else 1.0 - (1.0 - give) * decay
 
 
 def load_integral_rate(k, e, de, inside_limits, m_jj, damping_total, integral_time):

@@ -3,7 +3,8 @@
 The control law, one sample of length dt [s] (k = this sample):
 
     e_k   = theta_d - theta                                  error [rad]
-    P_k   = p clamp(e_k, -e_max, e_max)                      [N m]
+    P_k   = p e_k                              |e_k| <= e_max  [N m]
+          = sign(e_k) d sqrt(v0^2 + 2 a (|e_k| - e_max))  beyond, v0 = p e_max / d
     D_k   = -d v_k                                           [N m]
     F_k   = k_v theta_dot_d + tau_ff                         feed-forward [N m]: velocity, and
                                                              the setpoint's torque (motor_setpoint
@@ -12,12 +13,15 @@ The control law, one sample of length dt [s] (k = this sample):
     u_k   = clamp(u*_k, u_min, u_max)                        output, the motor torque [N m]
     I_k+1 = clamp(I_k + i e_k dt + AW_k, i_min, i_max)       integral term [N m]
 
-* The P term's error is clamped at e_max = proportional_error_limit: a large
-  error (the motor dragged away by its spring) is then closed at a speed of
-  about p e_max / d, which the torque limit can brake from, instead of a
-  saturated bang-bang that overshoots (with the spring and the link behind
-  it, such overshoots can sustain an oscillation). 0.05 rad at p / d = 62
-  1/s: about 3 rad/s; the planned motion comes as velocity feed-forward.
+* Beyond e_max = proportional_error_limit the P term stops growing linearly:
+  a large error (the motor dragged away by its spring) is closed at the speed
+  sqrt(v0^2 + 2 a (|e| - e_max)) (with the D term, P asks d times that
+  velocity), from which the motor brakes at a = braking_deceleration to v0 =
+  p e_max / d by the time it is e_max from its target (the "square-root
+  controller" of drives), instead of a saturated bang-bang that overshoots
+  (with the spring and the link behind it, such overshoots can sustain an
+  oscillation). a = 0 (or d = 0): the error is only clamped, closing at v0.
+  The planned motion comes as velocity feed-forward.
 * Derivative on measurement: v_k is the measured velocity when given, else
   the first-order filtered difference of theta (backward Euler, time
   constant tau):  v_k = v_k-1 + dt/(tau + dt) ((theta_k - theta_k-1)/dt - v_k-1).
@@ -78,7 +82,8 @@ class Gains:
     tracking_time_constant: float = 0.0   # s, back_calculation T_t; 0 = automatic
     derivative_filter_tau: float = 0.002  # s, filter on the differenced position
     velocity_feedforward: float = 13.0    # N m s/rad, k_v on theta_dot_d (= d)
-    proportional_error_limit: float = 0.05  # rad, the P term's error clamp; 0 = none
+    proportional_error_limit: float = 0.05  # rad, end of the linear P range; 0 = none
+    braking_deceleration: float = 40.0    # rad/s^2, a of the closing speed beyond it
 
     def validate(self) -> None:
         """Raise ValueError with every reason these gains are unusable."""
@@ -135,10 +140,27 @@ def _gains_params():
               'torque per setpoint velocity; = d makes the D term act on the velocity error',
               'N m s/rad', high=1.0e4, **nonneg),
         Param('proportional_error_limit', g.proportional_error_limit,
-              'clamp of the error in the P term: a large error is closed at about p / d times '
-              'this (a velocity the torque limit can brake from), not with a bang-bang '
-              'overshoot; 0 = none', 'rad', high=100.0, **nonneg),
+              'end of the linear range of the P term: a larger error is closed at a speed the '
+              'motor brakes from at braking_deceleration, not with a bang-bang overshoot; '
+              '0 = linear everywhere', 'rad', high=100.0, **nonneg),
+        Param('braking_deceleration', g.braking_deceleration,
+              'deceleration the closing speed of a large error allows for (about half the '
+              'torque limit over the motor inertia); 0 = the error is clamped at '
+              'proportional_error_limit', 'rad/s^2', high=1.0e5, **nonneg),
     ]
+
+
+def proportional_term(g: Gains, error: float) -> float:
+    """P [N m] for an error [rad]: linear to proportional_error_limit, then d times the
+    closing speed the motor can brake from at braking_deceleration (or clamped)."""
+    limit = g.proportional_error_limit
+    if limit <= 0.0 or abs(error) <= limit:
+        return g.p * error
+    if g.braking_deceleration <= 0.0 or g.d <= 0.0:
+        return math.copysign(g.p * limit, error)
+    v0 = g.p * limit / g.d
+    speed = math.sqrt(v0 * v0 + 2.0 * g.braking_deceleration * (abs(error) - limit))
+    return math.copysign(g.d * speed, error)
 
 
 def _clamp_checks(values):
@@ -280,8 +302,7 @@ class Pid:
         self._last_measurement = measurement
 
         error = setpoint - measurement
-        limit = g.proportional_error_limit
-        p_term = g.p * (min(max(error, -limit), limit) if limit > 0.0 else error)
+        p_term = proportional_term(g, error)
         i_term = self._i_term
         d_term = -g.d * velocity
         ff_term = g.velocity_feedforward * setpoint_velocity + feedforward

@@ -65,16 +65,20 @@ class Reference:
         self._last_stream = None        # (t, joint velocities) of the last stream sample
         self.target = tuple(self._hold)
 
-    def set_target(self, t: float, q, stiffness, velocity=None, limits: Limits = None):
+    def set_target(self, t: float, q, stiffness, velocity=None, limits: Limits = None,
+                   moved=None):
         """Plan from the reference at time t [s] to q [rad] and K [N m/rad] per joint,
         passing q with ``velocity`` [rad/s] (a stream sample; None or zeros = stop
-        there), under ``limits`` (default: the configured ones).
+        there), under ``limits`` (default: the configured ones). ``moved``, {joint
+        index: q [rad]}, first puts those joints' reference at rest there (a slip).
 
         Returns False (the previous plan stays) if ruckig finds no trajectory.
         """
         n, n2 = self.n, 2 * self.n
         vmax, amax, jmax = (limits or self.limits).axes()
         pos, vel, acc = self.sample_axes(t)
+        for i, q_i in (moved or {}).items():
+            pos[i], vel[i], acc[i] = float(q_i), 0.0, 0.0
         goal = [*map(float, q), *map(float, stiffness)]
         # An axis already at rest at its goal (to rounding) is put exactly there:
         # ruckig fails on a zero-length move with 1e-16 residues.
