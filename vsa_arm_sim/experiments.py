@@ -129,3 +129,55 @@ def time_taut_again(t, tension_min, after, threshold=1e-6):
         return 0.0
     times = t[mask]
     return float(times[slack[-1] + 1] - after) if slack[-1] + 1 < len(times) else math.inf
+
+
+def max_error(x):
+    """Largest |x| (e.g. of an error signal); 0 for an empty array."""
+    return float(np.max(np.abs(x))) if len(x) else 0.0
+
+
+def max_deflection(x, reference):
+    """Largest |x - reference|: how far a held joint was pushed from where it was held."""
+    return max_error(np.asarray(x) - reference)
+
+
+def window_mean(t, x, t0, t1):
+    """Mean of x over t0 <= t <= t1 (NaN when the window is empty)."""
+    mask = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+    return float(np.mean(x[mask], axis=0)) if np.any(mask) else math.nan
+
+
+def first_contact(t, force, threshold=0.0):
+    """(start, end, peak) of the first interval where force > threshold [N]: times [s]
+    and the peak force in it; None without contact. end is the first sample after."""
+    on = np.nonzero(force > threshold)[0]
+    if len(on) == 0:
+        return None
+    i0 = on[0]
+    off = np.nonzero(force[i0:] <= threshold)[0]
+    i1 = i0 + off[0] if len(off) else len(force) - 1
+    return float(t[i0]), float(t[i1]), float(np.max(force[i0:i1 + 1]))
+
+
+def rise_time(t, x, start, target, low=0.1, high=0.9):
+    """Time from reaching low to reaching high of the way from start to target [s]
+    (first crossings; inf when x never gets there)."""
+    size = target - start
+    progress = (x - start) / size
+    lo = np.nonzero(progress >= low)[0]
+    hi = np.nonzero(progress >= high)[0]
+    if len(lo) == 0 or len(hi) == 0:
+        return math.inf
+    return float(t[hi[0]] - t[lo[0]])
+
+
+def lag_time(t, reference, response, max_lag=0.5):
+    """Delay [s] by which ``response`` best matches ``reference`` (least squares over
+    shifts of 0 .. max_lag on the uniform time grid t)."""
+    dt = float(t[1] - t[0])
+    best, best_err = 0, math.inf
+    for k in range(int(max_lag / dt) + 1):
+        err = np.mean(np.square(response[k:] - reference[:len(reference) - k]))
+        if err < best_err:
+            best, best_err = k, err
+    return best * dt

@@ -1,0 +1,223 @@
+"""Record the suite's topics into a rosbag2 directory, with the ``rosbags`` library.
+
+rosbag2 (``ros2 bag record``) is not on PyPI; rosbags writes the same
+format: a directory with ``metadata.yaml`` and one MCAP file (the Jazzy
+default storage; ``storage='sqlite3'`` writes a .db3), readable by ``ros2
+bag info/play``, Foxglove and rosbags itself.
+
+* ``BagWriter``: the bag. ``write(topic, type, stamp_ns, cdr_bytes)`` only
+  queues; one writer thread does the writing, so a signal handler that
+  raises in the main thread (Ctrl-C, SIGTERM in the launcher and the CLI)
+  can never interrupt a half-written record. ``close()`` drains the queue
+  and writes the index and metadata.yaml: every message written before it
+  is in the bag.
+* ``BagRecorder``: subscribes (raw, no deserialization) to the topics of the
+  ROS graph on a node the caller spins, and writes each message with the
+  node clock's receive time (simulated time on a node with use_sim_time), as
+  rosbag2 does. ``topics=None`` records every topic the graph shows,
+  rediscovered every ``discover_period`` s; ``exclude`` leaves some out.
+* ``float_array_cdr``: a std_msgs/Float64MultiArray serialized without
+  rclpy, for recordings of headless runs.
+
+QoS: a topic is subscribed reliable (keep last ``depth``) when every
+publisher offers reliable, else best effort, like ``ros2 bag record``.
+"""
+
+import fnmatch
+import queue
+import struct
+import threading
+
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+DEPTH = 1000                 # samples a recording subscription buffers
+DISCOVER_PERIOD = 0.5        # s between looks for new topics
+# Left out by default: ~1 kHz per motor controller, only published while subscribed.
+DEFAULT_EXCLUDE = ('*/pid_state',)
+_STOP = object()
+
+
+def typestore():
+    """The rosbags type store of ROS 2 Jazzy (message definitions for the bag)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+class BagWriter:
+    """A rosbag2 directory being written by a background thread (see the module doc)."""
+
+    def __init__(self, path, storage='mcap', types=None):
+        self.path = path
+        self.types = types or typestore()
+        self._writer = Writer(path, version=Writer.VERSION_LATEST,
+                              storage_plugin=STORAGES[storage])
+        self._writer.open()
+        self._connections = {}
+        self._queue = queue.SimpleQueue()
+        self.skipped = {}                    # topic -> why it is not in the bag
+        self.error = None
+        self.counts = {}                     # topic -> messages written
+        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
+        self._thread.start()
+        self.closed = False
+
+    def write(self, topic, msgtype, stamp_ns, data):
+        """Queue one serialized (CDR) message of type ``msgtype`` ('pkg/msg/Name')."""
+        self._queue.put((topic, msgtype, int(stamp_ns), bytes(data)))
+
+    def _connection(self, topic, msgtype):
+        key = (topic, msgtype)
+        conn = self._connections.get(key, False)
+        if conn is False:
+            conn = None
+            if msgtype in self.types.fielddefs:
+                conn = self._writer.add_connection(topic, msgtype, typestore=self.types)
+            else:
+                self.skipped[topic] = f'type {msgtype} has no definition in the type store'
+            self._connections[key] = conn
+        return conn
+
+    def _run(self):
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            topic, msgtype, stamp, data = item
+            try:
+                conn = self._connection(topic, msgtype)
+                if conn is not None:
+                    self._writer.write(conn, stamp, data)
+                    self.counts[topic] = self.counts.get(topic, 0) + 1
+            except Exception as e:  # noqa: BLE001 - keep the thread; close() reports it
+                self.error = self.error or e
+
+    def close(self):
+        """Write what is queued, then the index and metadata.yaml (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        self._queue.put(_STOP)
+        self._thread.join()
+        self._writer.close()
+        if self.error is not None:
+            raise RuntimeError(f'{self.path}: a message could not be written: {self.error}')
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _qos_for(infos, depth):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.VOLATILE)
+    if infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
+        qos.reliability = ReliabilityPolicy.RELIABLE
+    if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                     for i in infos):
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
+class BagRecorder:
+    """Record topics seen from ``node`` into a BagWriter (or only hand them to
+    ``on_message(topic, raw, stamp_ns)``: ``path=None``).
+
+    topics: full names, or None for every topic in the graph (minus
+    ``exclude`` fnmatch patterns). The caller spins the node; ``close()``
+    takes what is waiting in the subscriptions (spinning ``executor`` when
+    given), then closes the bag.
+    """
+
+    def __init__(self, node, path=None, topics=None, exclude=DEFAULT_EXCLUDE, storage='mcap',
+                 depth=DEPTH, on_message=None, discover_period=DISCOVER_PERIOD):
+        self.node = node
+        self.writer = BagWriter(path, storage) if path is not None else None
+        self.wanted = None if topics is None else set(topics)
+        self.exclude = tuple(exclude)
+        self.depth = depth
+        self.on_message = on_message
+        self.subscriptions = {}              # topic -> (subscription, type name)
+        self.discover()
+        self._timer = node.create_timer(discover_period, self.discover) \
+            if discover_period else None
+
+    def _recorded(self, topic):
+        if self.wanted is not None:
+            return topic in self.wanted
+        return not any(fnmatch.fnmatch(topic, p) for p in self.exclude)
+
+    def discover(self):
+        """Subscribe to the recorded topics that have appeared since the last look."""
+        from .messages import message_class
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.subscriptions or not self._recorded(topic) or len(types) != 1:
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            try:
+                cls = message_class(types[0])
+            except ValueError:
+                continue
+            msgtype = types[0]
+
+            def callback(raw, topic=topic, msgtype=msgtype):
+                stamp = self.node.get_clock().now().nanoseconds
+                if self.writer is not None:
+                    self.writer.write(topic, msgtype, stamp, raw)
+                if self.on_message is not None:
+                    self.on_message(topic, raw, stamp)
+            sub = self.node.create_subscription(cls, topic, callback,
+                                                _qos_for(infos, self.depth), raw=True)
+            self.subscriptions[topic] = (sub, msgtype)
+
+    def close(self, executor=None, drain=20):
+        """Stop recording: up to ``drain`` non-blocking spins of ``executor`` for what has
+        arrived, then destroy the subscriptions and close the bag."""
+        if self._timer is not None:
+            self.node.destroy_timer(self._timer)
+            self._timer = None
+        if executor is not None:
+            for _ in range(drain):
+                executor.spin_once(timeout_sec=0.0)
+        for sub, _ in self.subscriptions.values():
+            self.node.destroy_subscription(sub)
+        self.subscriptions = {}
+        if self.writer is not None:
+            self.writer.close()
+
+
+# --- CDR of std_msgs/Float64MultiArray without rclpy -------------------------------
+
+def float_array_cdr(values, dims=()):
+    """Serialized std_msgs/Float64MultiArray (plain CDR, little endian).
+
+    dims: (label, size, stride) per MultiArrayDimension; data_offset 0.
+    """
+    out = bytearray(b'\x00\x01\x00\x00')
+    off = 0                                   # alignment counts after the header
+
+    def put(fmt, align, *args):
+        nonlocal off
+        pad = -off % align
+        out.extend(b'\x00' * pad)
+        packed = struct.pack('<' + fmt, *args)
+        out.extend(packed)
+        off += pad + len(packed)
+
+    put('I', 4, len(dims))
+    for label, size, stride in dims:
+        raw = label.encode('utf-8') + b'\x00'
+        put('I', 4, len(raw))
+        put(f'{len(raw)}s', 1, raw)
+        put('II', 4, int(size), int(stride))
+    put('I', 4, 0)                            # data_offset
+    values = [float(v) for v in values]
+    put('I', 4, len(values))
+    if values:
+        put(f'{len(values)}d', 8, *values)
+    return bytes(out)
