@@ -187,6 +187,9 @@ def parse_args(argv=None):
                              'namespace before starting (default: %(default)s)')
     parser.add_argument('--duration', type=float, default=0.0,
                         help='stop after this many seconds (0 = run until Ctrl-C)')
+    parser.add_argument('--record', metavar='DIR',
+                        help="record the suite's topics into the rosbag2 directory DIR "
+                             '(vsa_arm_bringup.recording; closed on Ctrl-C/SIGTERM)')
     return parser.parse_args(argv)
 
 
@@ -208,6 +211,7 @@ def main(argv=None):
     executor = None
     nodes = []
     running = None
+    recorder = None
     code = 0
 
     def supervise():
@@ -227,6 +231,10 @@ def main(argv=None):
         if seen:
             report(refusal(namespace, seen))
             return 1
+        if args.record:
+            from .recording import BagRecorder
+            recorder = BagRecorder(nodes[0], args.record)
+            report(f'recording into {args.record}')
         if args.single_process:
             running = InProcessSuite(build_in_process(context, namespace))
             for node in running.nodes:
@@ -254,8 +262,12 @@ def main(argv=None):
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if running is not None:
-            running.stop()
+        try:
+            if recorder is not None:
+                recorder.close(executor)
+        finally:
+            if running is not None:
+                running.stop()
         if executor is not None:
             executor.shutdown()
         for node in nodes:

@@ -34,8 +34,9 @@ from rosbags.typesys import Stores, get_typestore
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 DEPTH = 1000                 # samples a recording subscription buffers
 DISCOVER_PERIOD = 0.5        # s between looks for new topics
-# Left out by default: ~1 kHz per motor controller, only published while subscribed.
-DEFAULT_EXCLUDE = ('*/pid_state',)
+# Left out by default: 1 kHz diagnostics that are only published while subscribed
+# (each costs its node a message per cycle): the PIDs' terms, joint_sim's status.
+DEFAULT_EXCLUDE = ('*/pid_state', '*/joint_sim/status')
 _STOP = object()
 
 
@@ -50,17 +51,24 @@ class BagWriter:
     def __init__(self, path, storage='mcap', types=None):
         self.path = path
         self.types = types or typestore()
+        # Created here (a bag that exists already is refused at once), opened, written
+        # and closed in the writer thread (sqlite3 objects belong to one thread).
         self._writer = Writer(path, version=Writer.VERSION_LATEST,
                               storage_plugin=STORAGES[storage])
-        self._writer.open()
         self._connections = {}
         self._queue = queue.SimpleQueue()
         self.skipped = {}                    # topic -> why it is not in the bag
         self.error = None
         self.counts = {}                     # topic -> messages written
-        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
-        self._thread.start()
         self.closed = False
+        opened = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(opened,), name='bag-writer',
+                                        daemon=True)
+        self._thread.start()
+        opened.wait()
+        if self.error is not None:
+            self._thread.join()
+            raise self.error
 
     def write(self, topic, msgtype, stamp_ns, data):
         """Queue one serialized (CDR) message of type ``msgtype`` ('pkg/msg/Name')."""
@@ -78,10 +86,21 @@ class BagWriter:
             self._connections[key] = conn
         return conn
 
-    def _run(self):
+    def _run(self, opened):
+        try:
+            self._writer.open()
+        except Exception as e:  # noqa: BLE001 - raised by the constructor
+            self.error = e
+            opened.set()
+            return
+        opened.set()
         while True:
             item = self._queue.get()
             if item is _STOP:
+                try:
+                    self._writer.close()
+                except Exception as e:  # noqa: BLE001 - raised by close()
+                    self.error = self.error or e
                 return
             topic, msgtype, stamp, data = item
             try:
@@ -99,7 +118,6 @@ class BagWriter:
         self.closed = True
         self._queue.put(_STOP)
         self._thread.join()
-        self._writer.close()
         if self.error is not None:
             raise RuntimeError(f'{self.path}: a message could not be written: {self.error}')
 
@@ -152,7 +170,10 @@ class BagRecorder:
 
     def discover(self):
         """Subscribe to the recorded topics that have appeared since the last look."""
+        from vsa_arm_control.ros_common import clock_ns
+
         from .messages import message_class
+        clock = self.node.get_clock()
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subscriptions or not self._recorded(topic) or len(types) != 1:
                 continue
@@ -166,7 +187,7 @@ class BagRecorder:
             msgtype = types[0]
 
             def callback(raw, topic=topic, msgtype=msgtype):
-                stamp = self.node.get_clock().now().nanoseconds
+                stamp = clock_ns(clock)
                 if self.writer is not None:
                     self.writer.write(topic, msgtype, stamp, raw)
                 if self.on_message is not None:

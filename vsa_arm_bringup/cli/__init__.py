@@ -7,6 +7,8 @@
     vsa_arm pub external_torque std_msgs/msg/Float64MultiArray '{data: [0.5, 0.0]}'
     vsa_arm param get|set|list decoupler ...    # like ros2 param
     vsa_arm topics / vsa_arm nodes              # like ros2 topic list -t / ros2 node list
+    vsa_arm scenario impact_load -o results     # rerun a paper experiment (figs. 6-14)
+    vsa_arm bag record|info|plot DIR ...        # rosbag2 recordings (rosbags)
 
 For pip installs, which have no ``ros2`` CLI; on a ROS machine ``ros2`` works too.
 One module per verb (ros2cli's verb/ layout), each a thin layer over
@@ -32,10 +34,10 @@ import argparse
 import os
 import sys
 
-from . import echo, nodes, param, pub, setpoint, status, stiffness, topics
+from . import bag, echo, nodes, param, pub, scenario, setpoint, status, stiffness, topics
 from .base import TIMEOUT, ArmError, CliError, seconds
 
-VERBS = (echo, pub, setpoint, stiffness, param, status, topics, nodes)
+VERBS = (echo, pub, setpoint, stiffness, param, status, topics, nodes, scenario, bag)
 
 
 def _help(module):

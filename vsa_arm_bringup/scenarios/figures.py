@@ -105,9 +105,10 @@ def draw_decoupled(fig, results):
         _finish(inputs, 'q_d [rad]')
         _finish(kx, 'K [N m/rad]')
         _finish(qx, 'q [rad]')
-        inputs.legend(fontsize=7, loc='upper left')
-        twin.legend(fontsize=7, loc='upper right')
-        kx.legend(fontsize=6)
+        if rs:
+            inputs.legend(fontsize=7, loc='upper left')
+            twin.legend(fontsize=7, loc='upper right')
+            kx.legend(fontsize=6)
 
 
 def draw_stiffness_staircase(fig, results):
@@ -163,7 +164,7 @@ def draw_position_accuracy(fig, results):
                   [100 * r.metrics['relative_error'] for r in rs], marker=marker, lw=1,
                   label=variant)
     bars.axhline(10.0, color='k', ls=':', lw=1, label='10 % (paper)')
-    bars.set_yscale('symlog', linthresh=1.0)
+    bars.set_ylim(bottom=0.0)
     _label(bars, 3, 'steady error per requested stiffness')
     _finish(bars, '|q_d - q| / q_d [%]', 'K_d [N m/rad]')
     bars.legend(fontsize=7)

@@ -21,7 +21,7 @@ from vsa_arm_sim.headless import HeadlessArm
 from vsa_arm_sim.plant import ArmPlant
 
 from ..recording import BagWriter, float_array_cdr
-from .definition import Trace
+from .definition import Command, Trace
 
 PROGRESS_EVERY = 250      # steps between progress callbacks
 
@@ -64,8 +64,10 @@ def run_headless(run, progress=None, bag=None) -> Trace:
     pending.reverse()                         # pop() from the end = earliest first
     steps = int(round(run.total_time / arm.dt))
     start_step = int(round(run.settle / arm.dt))
-    arm.set_stiffness(run.stiffness)
-    arm.set_setpoint(run.start)
+    first = Command(-run.settle, setpoint=tuple(run.start), stiffness=tuple(run.stiffness))
+    apply(arm, first)
+    if bag is not None:
+        bag.command(first, arm)
     rows = []
     done = 0
     for k in range(steps):

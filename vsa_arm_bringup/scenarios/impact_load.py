@@ -39,6 +39,7 @@ STIFFNESS = (2.0, 4.0, 6.0, 8.0)
 MASSES = (0.3, 0.5, 0.7)
 ELBOW_STIFFNESS = 5.0
 SETTLE_TOLERANCE = 0.01   # rad
+HEADLINE = ('max_deflection', 'settling_time', 'stiffness_used')   # printed by vsa_arm scenario
 CSV_RATE = 200.0          # Hz
 
 
@@ -47,7 +48,7 @@ def load_torque(mass, params=ArmParams()):
     return mass * GRAVITY * params.upper_arm.length * math.sin(ANGLE)
 
 
-def runs(quick=False, stiffness=STIFFNESS, masses=MASSES, duration=3.0, settle=3.5):
+def runs(quick=False, stiffness=STIFFNESS, masses=MASSES, duration=3.0, settle=4.5):
     """One run per (K_d, mass); quick: K 6 with 0.5 kg for 2 s."""
     if quick:
         stiffness, masses, duration = (6.0,), (0.5,), 2.0

@@ -44,8 +44,8 @@ from ..recording import BagRecorder
 from ..suite import suite
 from .definition import Trace
 
-READY_TIMEOUT = 60.0     # s (wall) for the suite to come up
-STALL_TIMEOUT = 20.0     # s (wall) without simulated time moving: give up
+READY_TIMEOUT = 60.0     # s (wall) for the suite to come up, or of simulated time stalled
+LOG_LEVEL = 'error'      # the nodes' log level: their warnings (a K_d raised) are expected
 TRACE_TOPICS = ('joint_states', 'joint_stiffness', 'spring_tension', 'contact_force',
                 'decoupler/status')
 _Q, _K = STATUS_FIELDS.index('q_command'), STATUS_FIELDS.index('stiffness_effective')
@@ -131,12 +131,14 @@ class TraceCollector:
 class LocalSuite:
     """The suite's nodes, an ArmClient's node and a recorder on one executor here."""
 
-    def __init__(self, run, domain_id, namespace=NAMESPACE, params_file=None, record=None):
+    def __init__(self, run, domain_id, namespace=NAMESPACE, params_file=None, record=None,
+                 log_level=LOG_LEVEL):
         default_discovery_range()
         self.namespace = namespace
         self.context = rclpy.context.Context()
         path = str(params_file or find_params_file())
-        rclpy.init(args=['--ros-args', '--params-file', path], context=self.context,
+        rclpy.init(args=['--ros-args', '--params-file', path, '--log-level', log_level],
+                   context=self.context,
                    domain_id=domain_id)
         self.executor = make_executor(self.context)
         self.nodes = []
@@ -192,22 +194,23 @@ def _array(values):
 
 
 def run_ros(run, progress=None, record=None, domain_id=None, namespace=NAMESPACE,
-            params_file=None) -> Trace:
+            params_file=None, timeout=READY_TIMEOUT) -> Trace:
     """Replay ``run`` through a fresh in-process suite; ``progress(seconds)`` is called
-    as simulated time goes by, ``record`` is a rosbag2 directory for every topic."""
+    as simulated time goes by, ``record`` is a rosbag2 directory for every topic;
+    ``timeout`` [s, wall] bounds the start-up and any stall of simulated time."""
     with scenario_domain(domain_id) as domain:
         suite_here = LocalSuite(run, domain, namespace, params_file, record)
         try:
-            return _drive(suite_here, run, progress)
+            return _drive(suite_here, run, progress, timeout)
         finally:
             suite_here.close()
 
 
-def _drive(s, run, progress):
+def _drive(s, run, progress, timeout):
     c, client = s.collector, s.client
     decoupler = client.resolve_node('decoupler')
     s.spin_until(lambda: c.now is not None and {'joint_states', 'decoupler/status'} <= c.seen
-                 and decoupler in client.node_names(), READY_TIMEOUT, 'suite start')
+                 and decoupler in client.node_names(), timeout, 'suite start')
     publishers = {}
 
     def publish(topic, msg):
@@ -227,7 +230,7 @@ def _drive(s, run, progress):
         return due
     client.send_setpoint(dict(zip(JOINTS, run.start)))
     for command in run.timeline():
-        s.spin_until(at(t_zero + command.t), STALL_TIMEOUT, f'{run.label}: t = {command.t:g} s')
+        s.spin_until(at(t_zero + command.t), timeout, f'{run.label}: t = {command.t:g} s')
         if command.contact is not None:
             k = command.contact
             values = {'contact.enabled': bool(k.enabled), 'contact.height': float(k.height),
@@ -247,7 +250,7 @@ def _drive(s, run, progress):
         if command.external_torque is not None:
             publish('external_torque', _array(command.external_torque))
     end = t_zero + run.duration
-    s.spin_until(at(end + 2e-3), STALL_TIMEOUT, f'{run.label}: end')
+    s.spin_until(at(end + 2e-3), timeout, f'{run.label}: end')
     if progress is not None:
         progress(max(c.now - reported[0], 0.0))
     return c.trace(t_zero, run.duration)

@@ -146,7 +146,8 @@ def result_document(module, results, mode, quick=False):
         'quick': bool(quick),
         'units': 'SI: rad, rad/s, s, N, N m, N m/rad, kg',
         'paper': list(module.PAPER),
-        'runs': [{'label': r.run.label, **r.run.inputs, **r.metrics} for r in results],
+        'runs': module.json_runs(results) if hasattr(module, 'json_runs') else
+        [{'label': r.run.label, **r.run.inputs, **r.metrics} for r in results],
     }
     if hasattr(module, 'summary'):
         doc['summary'] = module.summary(results)
