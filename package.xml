@@ -26,8 +26,11 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-msgpack</exec_depend>
-  <!-- pip only (no rosdep key): ruckig (the Python bindings), canopen;
-       install them with pip from requirements.txt. -->
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- pip only (no rosdep key): ruckig (the Python bindings), canopen, rosbags
+       (scenario recordings, vsa_arm bag); install them with pip from
+       requirements.txt. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

@@ -27,6 +27,7 @@ from rosbags.highlevel import AnyReader
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from vsa_arm_bringup import cli
+from vsa_arm_bringup.client import ArmClient
 from vsa_arm_bringup.recording import BagWriter, float_array_cdr, typestore
 from vsa_arm_bringup.scenarios import impact_load
 from vsa_arm_bringup.scenarios.runner import run_scenario
@@ -99,13 +100,17 @@ def test_headless_recording_holds_every_step(tmp_path):
     assert len(payload) == 1 and list(payload[0][1].data) == [0.5, 0.0]
 
 
+def recorded_bytes(path):
+    files = list(Path(path).glob('*/*.mcap')) + list(Path(path).glob('*.mcap'))
+    return max((f.stat().st_size for f in files), default=0)
+
+
 def wait_for_bytes(proc, path, size, timeout=WAIT):
     """Until a file under ``path`` holds ``size`` bytes (the writer flushed a chunk)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         assert proc.poll() is None, proc.communicate()[1][-3000:]
-        files = list(Path(path).glob('*/*.mcap')) + list(Path(path).glob('*.mcap'))
-        if files and max(f.stat().st_size for f in files) >= size:
+        if recorded_bytes(path) >= size:
             return
         time.sleep(0.05)
     raise AssertionError(f'nothing recorded under {path} within {timeout} s')
@@ -143,13 +148,17 @@ def test_scenario_recording_survives_sigterm(tmp_path, mode):
 def test_launcher_recording_survives_sigterm(tmp_path):
     bag = tmp_path / 'suite'
     with reserved_domain() as domain:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         proc = subprocess.Popen(
             [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', '--discovery-wait', '0',
              '--record', str(bag)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
             text=True)
         try:
-            wait_for_bytes(proc, bag, 1 << 20)
+            with ArmClient(domain_id=domain, timeout=WAIT) as arm:   # every node is up
+                arm.wait_until_ready()
+                assert arm.spin_until(arm.decoupler_status)
+                wait_for_bytes(proc, bag, recorded_bytes(bag) + (1 << 20))
         finally:
             stopped = time.time_ns()
             code = terminate(proc)

@@ -71,10 +71,10 @@ def main(args):
         raise UsageError(e.args[0]) from None
     from ..scenarios.runner import result_document, run_scenario, write_outputs
     mode = 'ros' if args.ros else 'headless'
-    options = {}
+    options = {'namespace': args.namespace}
     if args.ros:
-        options = {'namespace': args.namespace, 'domain_id': args.domain_id,
-                   'params_file': args.params_file, 'timeout': args.timeout}
+        options.update(domain_id=args.domain_id, params_file=args.params_file,
+                       timeout=args.timeout)
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         for module in modules:

@@ -48,7 +48,9 @@ SENSOR_STIFFNESS = 1.0e6               # N/m
 SENSOR_DAMPING = 5.0e6                 # N s/m^2
 SUBSTEPS = 4
 DURATION = 1.5
-HEADLINE = ('peak_contact_force', 'contact_duration', 'impact_speed', 'stiffness_used')   # printed by vsa_arm scenario
+# Metrics vsa_arm scenario prints per run.
+HEADLINE = (
+    'peak_contact_force', 'contact_duration', 'impact_speed', 'stiffness_used')
 CSV_RATE = 1000.0
 
 

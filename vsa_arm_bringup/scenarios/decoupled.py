@@ -40,7 +40,9 @@ K_SINE_PERIOD = 4.0        # s
 K_STREAM_RATE = 50.0       # Hz
 DURATION = 8.0
 ELBOW_STIFFNESS = 5.0
-HEADLINE = ('rms_error', 'stiffness_rms_error', 'achieved_stiffness', 'stiffness_used')   # printed by vsa_arm scenario
+# Metrics vsa_arm scenario prints per run.
+HEADLINE = (
+    'rms_error', 'stiffness_rms_error', 'achieved_stiffness', 'stiffness_used')
 CSV_RATE = 100.0
 
 

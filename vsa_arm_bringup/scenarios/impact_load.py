@@ -39,7 +39,9 @@ STIFFNESS = (2.0, 4.0, 6.0, 8.0)
 MASSES = (0.3, 0.5, 0.7)
 ELBOW_STIFFNESS = 5.0
 SETTLE_TOLERANCE = 0.01   # rad
-HEADLINE = ('max_deflection', 'settling_time', 'stiffness_used')   # printed by vsa_arm scenario
+# Metrics vsa_arm scenario prints per run.
+HEADLINE = (
+    'max_deflection', 'settling_time', 'stiffness_used')
 CSV_RATE = 200.0          # Hz
 
 

@@ -42,7 +42,9 @@ CONTROLLERS = {
     'suite': {},
     'no_load_model': {'gravity_compensation': False, 'load_integral_time': 0.0},
 }
-HEADLINE = ('relative_error', 'steady_error', 'settling_time', 'stiffness_used')   # printed by vsa_arm scenario
+# Metrics vsa_arm scenario prints per run.
+HEADLINE = (
+    'relative_error', 'steady_error', 'settling_time', 'stiffness_used')
 CSV_RATE = 100.0
 
 

@@ -39,7 +39,9 @@ AMPLITUDE = 1.0          # rad
 PERIOD = 5.0             # s
 ELBOW_STIFFNESS = 5.0
 SETTLE_TOLERANCE = 0.02  # rad
-HEADLINE = ('rms_error', 'max_error', 'overshoot', 'settling_time', 'lag', 'stiffness_used')   # printed by vsa_arm scenario
+# Metrics vsa_arm scenario prints per run.
+HEADLINE = (
+    'rms_error', 'max_error', 'overshoot', 'settling_time', 'lag', 'stiffness_used')
 CSV_RATE = 100.0
 
 

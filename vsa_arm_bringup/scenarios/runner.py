@@ -20,6 +20,8 @@ import sys
 
 import numpy as np
 
+from vsa_arm_control.config import NAMESPACE
+
 from .definition import STEP, Run, Trace
 from .headless import HeadlessBag, run_headless
 
@@ -84,11 +86,12 @@ class _Line:
 
 
 def run_scenario(module, mode='headless', quick=False, record=None, progress=True,
-                 runs=None, **ros_options):
+                 runs=None, namespace=NAMESPACE, **ros_options):
     """Every run of ``module`` (or ``runs``), in order; a list of Result.
 
-    record: a directory; each run's topics go to the rosbag2 directory
-    ``record/<scenario>_<nn>``. ros_options go to scenarios.ros.run_ros.
+    record: a directory; each run's topics (names in ``namespace``) go to the
+    rosbag2 directory ``record/<scenario>_<nn>``. ros_options (domain_id,
+    params_file, timeout) go to scenarios.ros.run_ros.
     """
     if mode not in MODES:
         raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
@@ -99,8 +102,7 @@ def run_scenario(module, mode='headless', quick=False, record=None, progress=Tru
         for i, run in enumerate(runs):
             bag_path = bag_directory(record, module.NAME, i) if record else None
             if mode == 'headless':
-                bag = HeadlessBag(bag_path, ros_options.get('namespace', '/vsa_arm')) \
-                    if bag_path else None
+                bag = HeadlessBag(bag_path, namespace) if bag_path else None
                 try:
                     trace = run_headless(run, bar, bag)
                 finally:
@@ -108,7 +110,7 @@ def run_scenario(module, mode='headless', quick=False, record=None, progress=Tru
                         bag.close()
             else:
                 from .ros import run_ros
-                trace = run_ros(run, bar, bag_path, **ros_options)
+                trace = run_ros(run, bar, bag_path, namespace=namespace, **ros_options)
             results.append(Result(run, trace, module.metrics(run, trace)))
     finally:
         bar.close()

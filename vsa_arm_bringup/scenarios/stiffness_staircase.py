@@ -42,7 +42,9 @@ STAGES = tuple(float(k) for k in range(1, 9))
 ELBOW_STIFFNESS = 5.0
 WINDOW = 2.0                 # s at the end of a stage for its means
 RAMP_RATE = 50.0             # Hz
-HEADLINE = ('achieved_stiffness', 'stiffness_used', 'tension_m1', 'tension_m2', 'rise_time')   # printed by vsa_arm scenario
+# Metrics vsa_arm scenario prints per run.
+HEADLINE = (
+    'achieved_stiffness', 'stiffness_used', 'tension_m1', 'tension_m2', 'rise_time')
 CSV_RATE = 50.0
 
 

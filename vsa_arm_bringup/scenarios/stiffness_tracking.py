@@ -34,7 +34,9 @@ AMPLITUDE = 0.5          # rad
 PERIOD = 4.0             # s
 LOAD = -0.5              # N m on the shoulder
 ELBOW_STIFFNESS = 5.0
-HEADLINE = ('achieved_stiffness', 'stiffness_error', 'rms_error', 'stiffness_used')   # printed by vsa_arm scenario
+# Metrics vsa_arm scenario prints per run.
+HEADLINE = (
+    'achieved_stiffness', 'stiffness_error', 'rms_error', 'stiffness_used')
 CSV_RATE = 100.0
 
 
