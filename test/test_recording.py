@@ -32,6 +32,7 @@ from vsa_arm_bringup.recording import BagWriter, float_array_cdr, typestore
 from vsa_arm_bringup.scenarios import impact_load
 from vsa_arm_bringup.scenarios.runner import run_scenario
 from vsa_arm_bringup.testing import reserved_domain
+from vsa_arm_control.decoupler import STATUS_FIELDS
 from vsa_arm_control.wire import JointStateEncoder
 
 WAIT = 120.0          # s, bounds a failure only
@@ -89,7 +90,7 @@ def test_bag_writer_round_trip(tmp_path, storage):
 
 def test_headless_recording_holds_every_step(tmp_path):
     runs = impact_load.runs(quick=True)
-    run_scenario(impact_load, runs=runs, record=str(tmp_path), progress=False)
+    (result,) = run_scenario(impact_load, runs=runs, record=str(tmp_path), progress=False)
     topics = read_bag(tmp_path / 'impact_load_01')
     steps = int(round(runs[0].total_time * 1000))
     for topic in ('/vsa_arm/joint_states', '/clock', '/vsa_arm/spring_tension'):
@@ -98,6 +99,12 @@ def test_headless_recording_holds_every_step(tmp_path):
     assert np.all(np.diff(stamps) == STEP_NS) and stamps[0] == STEP_NS
     payload = topics['/vsa_arm/payload']
     assert len(payload) == 1 and list(payload[0][1].data) == [0.5, 0.0]
+    status = topics['/vsa_arm/decoupler/status'][-1][1]      # as decoupler_node lays it out
+    assert [d.label for d in status.layout.dim] == ['joints:shoulder,elbow',
+                                                    ','.join(STATUS_FIELDS)]
+    assert len(status.data) == 2 * len(STATUS_FIELDS)
+    assert status.data[STATUS_FIELDS.index('stiffness_effective')] == \
+        pytest.approx(result.trace.stiffness_used[-1, 0])
 
 
 def recorded_bytes(path):

@@ -137,7 +137,7 @@ class HeadlessBag:
             self._targets = t = arm.targets
             self._put('motor_setpoint', js, stamp,
                       self.motors.encode(sec, nsec, t.theta, t.theta_rate, t.effort))
-            rows = [float(v) for st in arm.status for v in st]
+            rows = [float(v) for st in arm.status for v in st[:len(STATUS_FIELDS)]]
             self._put('decoupler/status', fa, stamp, float_array_cdr(rows, self._status_dims))
 
     def command(self, command, arm):
