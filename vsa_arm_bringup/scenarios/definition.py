@@ -60,13 +60,8 @@ class Run:
     joint: int = 0                  # the joint the experiment is about
 
     def timeline(self):
-        """All commands in time order, the contact (if any) CONTACT_LEAD s before t = 0."""
+        """All commands in time order (stable: equal times keep their order)."""
         return sorted(self.commands, key=lambda c: c.t)
-
-    def contact(self):
-        """The ContactParams the run switches on, or None."""
-        found = [c.contact for c in self.commands if c.contact is not None]
-        return found[-1] if found else None
 
     def held(self, times, name, initial):
         """Zero-order hold of one command field at ``times`` [s]: an (n, k) array."""
@@ -147,9 +142,6 @@ class Trace:
     tension: np.ndarray
     contact_force: np.ndarray
     source: str = 'headless'
-
-    COLUMNS = ('t', 'q', 'dq', 'q_ref', 'stiffness_used', 'stiffness', 'tension',
-               'contact_force')
 
     @classmethod
     def from_rows(cls, rows, source):
