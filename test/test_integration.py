@@ -68,7 +68,7 @@ def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
         baseline = max(e for _, e, _ in samples)      # tracking error while moving, before
         changed_at = len(samples)
         assert arm.set_stiffness(shoulder=9.0)[0].successful          # mid-motion
-        assert arm.spin_until(record(lambda: arm.status[-1].data[2] == pytest.approx(9.0)
+        assert arm.spin_until(record(lambda: abs(arm.status[-1].data[2] - 9.0) < 1e-6
                                      and abs(arm.positions()['shoulder'] - 0.8) < 0.01),
                               timeout=20.0)
         after = samples[changed_at:]
@@ -128,7 +128,6 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
                                      timeout=30.0), \
                 f'arm at {arm.positions()}, K {arm.stiffness()}'
             status = arm.spin_until(arm.decoupler_status, timeout=10.0)
-            # (a stiffness the path needed is given back slowly: within the K tolerance)
             assert status['shoulder']['stiffness_effective'] == pytest.approx(7.0, rel=0.02)
             assert status['elbow']['stiffness_effective'] == pytest.approx(3.5, rel=0.02)
         finally:
