@@ -1,16 +1,18 @@
-"""Plumbing for benchmarks/run.py: processes, /proc sampling, probes, statistics.
+"""Plumbing for benchmarks/run.py: the registry, processes, /proc sampling, probes, statistics.
 
 Nothing here is imported by the package or the tests. Every ROS process a
-benchmark starts is a child of run.py, on run.py's ROS_DOMAIN_ID with
+benchmark starts is a child of the run's process, on its ROS_DOMAIN_ID with
 localhost discovery, logging to a file, and is stopped by its own PID
 (SIGINT, then SIGTERM, then SIGKILL).
 """
 
+from dataclasses import dataclass, field
 import math
 import os
 import subprocess
 import sys
 import time
+import traceback
 
 import rclpy
 from rclpy.node import Node
@@ -26,8 +28,67 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 PAGE = os.sysconf('SC_PAGE_SIZE')
 
+# --- the registry --------------------------------------------------------------
+
+BENCHMARKS = {}     # name -> (function, kwargs, quick)
+
+
+def register(name, fn, quick=True, **kwargs):
+    """``fn(ctx, **kwargs) -> dict`` as benchmark ``name`` (quick=False: full runs only)."""
+    BENCHMARKS[name] = (fn, kwargs, quick)
+
+
+def benchmark(name, quick=True, **kwargs):
+    """Decorator form of ``register``."""
+    def wrap(fn):
+        register(name, fn, quick, **kwargs)
+        return fn
+    return wrap
+
+
+@dataclass
+class Context:
+    """What a benchmark gets: the window length, quick or not, the executor, a log
+    directory, and helpers whose processes and contexts are cleaned up after it."""
+
+    duration: float
+    quick: bool
+    executor: str
+    log_dir: str
+    _cleanup: list = field(default_factory=list)
+
+    def children(self):
+        c = Children(self.log_dir)
+        self._cleanup.append(c.stop)
+        return c
+
+    def ros(self, executor=None):
+        r = Ros(executor or self.executor)
+        self._cleanup.append(r.close)
+        return r
+
+    def files(self, overrides):
+        """params_files(overrides), the temp file removed afterwards."""
+        files = params_files(overrides)
+        self._cleanup.append(lambda: os.unlink(files[1]))
+        return files
+
+    def cleanup(self):
+        while self._cleanup:
+            try:
+                self._cleanup.pop()()
+            except Exception:  # noqa: BLE001 - keep cleaning up
+                traceback.print_exc()
+
 
 # --- statistics ----------------------------------------------------------------
+
+def fmt(v, digits=0):
+    """A figure as text; '-' for None or nan."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return '-'
+    return f'{v:.{digits}f}'
+
 
 def percentile(values, p):
     """Linear-interpolated percentile (p in [0, 100]) of a list; nan when empty."""
@@ -58,8 +119,15 @@ def machine_state():
         rclpy_version = version('ros-jazzy-rclpy')
     except Exception:  # noqa: BLE001
         rclpy_version = 'unknown'
+    model = ''
+    try:
+        with open('/proc/cpuinfo') as f:
+            model = next((line.split(':', 1)[1].strip() for line in f
+                          if line.startswith('model name')), '')
+    except OSError:
+        pass
     return {'loadavg_1_5_15': load, 'uptime_s': round(up), 'cpus': os.cpu_count(),
-            'python': sys.version.split()[0], 'rclpy': rclpy_version}
+            'cpu_model': model, 'python': sys.version.split()[0], 'rclpy': rclpy_version}
 
 
 # --- /proc ---------------------------------------------------------------------------
@@ -221,6 +289,15 @@ def recorder(node, msg_type, topic, depth=1000):
         rows.append((time.time_ns(), stamp_ns(msg), msg))
     rows.subscription = node.create_subscription(msg_type, topic, on_msg,
                                                  QoSProfile(depth=depth))
+    return rows
+
+
+def raw_recorder(node, msg_type, topic, depth=1000):
+    """Subscribe raw (no message objects); a Rows list of (receive time ns, bytes)."""
+    rows = Rows()
+    rows.subscription = node.create_subscription(
+        msg_type, topic, lambda raw: rows.append((time.time_ns(), raw)), QoSProfile(depth=depth),
+        raw=True)
     return rows
 
 

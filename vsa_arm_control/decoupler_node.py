@@ -91,7 +91,7 @@ class DecouplerNode(PolledInputs, Node):
         self.q, self.dq, self.theta = None, None, None
         self._last_output = None         # the last motor_setpoint (bytes)
         self._last_setpoint_update = None
-
+        self._warned = {}                # warning kind -> time.monotonic() of its last
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10,
                                  raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
@@ -137,8 +137,15 @@ class DecouplerNode(PolledInputs, Node):
     def _now(self):
         return self._now_ns() * 1e-9
 
-    def _warn(self, text):
-        self.get_logger().warning(text, throttle_duration_sec=THROTTLE_S)
+    def _warn(self, text, key=None):
+        """A warning throttled per kind (``key``, default the text up to its first ':').
+        Throttled here: rclpy's own throttle inspects the caller's frame on every call
+        (~0.5 ms), and it would be one throttle for every warning of this node."""
+        key = key or text.split(':', 1)[0]
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= THROTTLE_S:
+            self._warned[key] = now
+            self.get_logger().warning(text)
 
     def _on_joint_setpoint(self, raw):
         try:
@@ -218,7 +225,7 @@ class DecouplerNode(PolledInputs, Node):
         if timed_out:
             self._warn('no joint_setpoint within setpoint_timeout: holding position')
         while self.core.problems:
-            self._warn(self.core.problems.pop(0)[1])
+            self._warn(*reversed(self.core.problems.pop(0)))
         for joint, st in zip(self.joints, status):
             if st.flags & 1:
                 self._warn(f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not '

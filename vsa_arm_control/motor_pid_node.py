@@ -121,9 +121,8 @@ class MotorPidNode(PolledInputs, Node):
         """(stamp [ns], position, velocity or None, effort or 0) of this motor, or None."""
         try:
             msg = read_joint_state(raw)
-            return (msg.stamp_ns, own_entry(msg, 'position', self.motor, True),
-                    own_entry(msg, 'velocity', self.motor, False),
-                    own_entry(msg, 'effort', self.motor, False) or 0.0)
+            position, velocity, effort = own_entries(msg, self.motor)
+            return msg.stamp_ns, position, velocity, effort or 0.0
         except ValueError as exc:
             self.rejected_counts[topic] += 1
             self._warn(topic, f'{topic} rejected, last good kept: {exc}')
@@ -169,22 +168,28 @@ class MotorPidNode(PolledInputs, Node):
             self._warn(*self.control.problems.pop(0))
 
 
-def own_entry(msg, field, name, required):
-    """``name``'s value in JointState ``field``; None when the field is empty and not
-    required. Raises ValueError naming the field. Only this entry is judged (a NaN
-    for another motor is that PID's problem), by index: it runs at 1 kHz."""
-    values = getattr(msg, field)
-    if len(values) == 0 and not required:
-        return None
+def own_entries(msg, name):
+    """``name``'s (position, velocity, effort) in a JointState; None for an empty velocity
+    or effort (position is required). Raises ValueError naming the field. Only this
+    entry is judged (a NaN for another motor is that PID's problem), by index: it runs
+    at the loop rate, twice per state."""
     names = msg.name
-    if len(values) != len(names):
-        raise ValueError(f'{field}: {len(values)} values for {len(names)} names')
     if names.count(name) != 1:
         raise ValueError(f'name: {names.count(name)} entries for {name!r} in {list(names)}')
-    value = values[names.index(name)]
-    if not math.isfinite(value):
-        raise ValueError(f'{field}: non-finite value {value} for {name!r}')
-    return value
+    i, n = names.index(name), len(names)
+    out = []
+    for field, values in (('position', msg.position), ('velocity', msg.velocity),
+                          ('effort', msg.effort)):
+        if not values and field != 'position':
+            out.append(None)
+            continue
+        if len(values) != n:
+            raise ValueError(f'{field}: {len(values)} values for {n} names')
+        value = values[i]
+        if not math.isfinite(value):
+            raise ValueError(f'{field}: non-finite value {value} for {name!r}')
+        out.append(value)
+    return out
 
 
 def main(args=None):

@@ -1,0 +1,217 @@
+"""Closed-loop benchmarks: the suite free-running and in lockstep, beside its mirror.
+
+The suite runs exactly as vsa_arm_launch runs it (vsa_arm_bringup.suite:
+process_groups + group_command, the installed config plus a file of
+overrides); the mirror (node_proc.py mirror) is bare rclpy with the same
+processes, topics, QoS, message sizes, rates and fan-out and trivial
+callbacks: what rclpy and Fast DDS cost on this machine for the same
+messages per cycle, measured in the same run.
+
+Figures of a free-running loop (from the stamps of motor_states, recorded by
+a probe in this process): achieved rate, period error, cycles on time
+(|period error| < 0.5 ms; a lost cycle counts as late), lost cycles, CPU per
+process (/proc, fraction of one core) and in total, CPU per cycle [us].
+Lockstep: simulated seconds per wall second (real-time factor), CPU per step,
+and a fingerprint of joint_states over a window of simulated time (compared
+across repetitions by run.py: determinism).
+"""
+
+import hashlib
+import math
+import os
+import time
+
+from harness import fmt, node_proc_argv, period_stats, raw_recorder, recorder, register, \
+    summary_us
+from sensor_msgs.msg import JointState
+from vsa_arm_bringup.suite import group_command, lockstep, process_groups, suite
+from vsa_arm_control.config import NAMESPACE
+from vsa_arm_control.model import JOINTS, MOTORS
+from vsa_arm_control.rates import LOOP_RATE_HZ
+from vsa_arm_control.ros_common import joint_state
+from vsa_arm_control.wire import decode_joint_state
+
+FINGERPRINT_S = (4.0, 6.0)     # s of simulated time whose joint_states are compared
+
+
+def rate_overrides(rate):
+    """Parameters that move the whole loop to ``rate`` [Hz] (nothing at the default)."""
+    if rate == LOOP_RATE_HZ:
+        return {}
+    out = {'joint_sim': {'step_rate': float(rate)}, 'decoupler': {'update_rate': float(rate)}}
+    out.update({f'{m}_pid': {'first_sample_dt': 1.0 / rate} for m in MOTORS})
+    return out
+
+
+def suite_processes(ctx, layout, rate, lockstep_mode=False, extra=None):
+    """{label: argv} of the suite's processes in ``layout``."""
+    specs = lockstep(suite()) if lockstep_mode else suite()
+    overrides = {s.name: dict(s.parameters) for s in specs}
+    for name, values in list(rate_overrides(rate).items()) + list((extra or {}).items()):
+        overrides.setdefault(name, {}).update(values)
+    files = ctx.files(overrides)
+    return {label: group_command(group, NAMESPACE, files)
+            for label, group in process_groups(layout, specs).items()}
+
+
+def mirror_processes(layout, rate, lockstep_mode=False):
+    control = ['decoupler'] + [f'pid:{m}' for m in MOTORS]
+    groups = {'two': {'control': control, 'plant': ['sim']},
+              'single': {'suite': control + ['sim']},
+              'per-node': {n: [n] for n in control + ['sim']}}[layout]
+    extra = ['--lockstep'] if lockstep_mode else []
+    return {label: node_proc_argv('mirror', ','.join(names), '--rate', str(rate), *extra)
+            for label, names in groups.items()}
+
+
+def start(ctx, graph, layout, rate, lockstep_mode=False, env=None):
+    procs = ctx.children()
+    table = suite_processes(ctx, layout, rate, lockstep_mode) if graph == 'suite' else \
+        mirror_processes(layout, rate, lockstep_mode)
+    for label, argv in table.items():
+        procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor, **(env or {})})
+    return procs
+
+
+def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None):
+    """decoupler -> 4 PIDs -> joint_sim -> back, free-running (or its mirror)."""
+    procs = start(ctx, graph, layout, rate, env=env)
+    ros = ctx.ros()
+    probe = ros.node('bench_probe')
+    states = recorder(probe, JointState, 'motor_states')
+    commands = recorder(probe, JointState, 'motor_command')
+    setpoint = probe.create_publisher(JointState, 'joint_setpoint', 10)
+    ok = ros.spin_until(lambda: len({c[2].name[0] for c in commands[-40:]}) == 4, 60.0)
+    procs.check_alive()
+    if not ok:
+        raise RuntimeError(f'the loop did not close within 60 s (logs {ctx.log_dir})')
+    t0 = time.monotonic()
+    last = [0.0]
+
+    def move():      # a slow joint_setpoint sine at 20 Hz, as a user would send it
+        now = time.monotonic()
+        if now - last[0] >= 0.05:
+            last[0] = now
+            s = math.sin(2 * math.pi * 0.5 * (now - t0))
+            setpoint.publish(joint_state(JOINTS, [0.4 + 0.2 * s, 0.1 - 0.1 * s]))
+    probe.destroy_subscription(commands.subscription)   # it only proved the loop closed
+    usage = ros.measure(procs, ctx.duration, clear=[states], every=move,
+                        extra_pids={'probe (run.py)': os.getpid()})
+    figures = period_stats([s[1] for s in states], rate)
+    if 'error' in figures:
+        raise RuntimeError(figures['error'])
+    own = {k: v for k, v in usage.items() if not k.startswith('probe')}
+    cpu = sum(v['cpu_core'] for v in own.values())
+    figures.update(graph=graph, layout=layout, executor=ctx.executor, env=env or {},
+                   processes=usage, cpu_total_core=cpu,
+                   cpu_per_cycle_us=cpu / figures['rate_achieved_hz'] * 1e6,
+                   rss_total_mb=sum(v['rss_mb'] for v in own.values()))
+    figures['table'] = [
+        ('rate', f'{fmt(figures["rate_achieved_hz"], 1)} Hz of {rate:g}'),
+        ('on time (< 0.5 ms)', f'{100 * figures["on_time_fraction"]:.2f} %'),
+        ('period error p50/p99/max', f'{fmt(figures["period_error_p50_us"])} / '
+         f'{fmt(figures["period_error_p99_us"])} / {fmt(figures["period_error_max_us"])} us'),
+        ('lost cycles', f'{figures["lost_cycles"]} of {figures["steps_expected"]}'),
+        ('CPU total / per cycle', f'{fmt(cpu, 3)} core / {fmt(figures["cpu_per_cycle_us"])} us'),
+        ('RSS total', f'{fmt(figures["rss_total_mb"])} MB')] + [
+        (f'  {name}', f'CPU {fmt(u["cpu_core"], 3)} core, RSS {fmt(u["rss_mb"])} MB')
+        for name, u in usage.items()]
+    return figures
+
+
+def lockstep_run(ctx, graph='suite', layout='single', rate=LOOP_RATE_HZ):
+    """The loop on the simulator's clock, as fast as it goes (or its mirror)."""
+    overrides = {'joint_sim': {'initial.joint_positions': [0.3, -0.2]}}  # off equilibrium
+    procs = ctx.children()
+    table = suite_processes(ctx, layout, rate, True, overrides) if graph == 'suite' else \
+        mirror_processes(layout, rate, True)
+    for label, argv in table.items():
+        procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor})
+    ros = ctx.ros()
+    probe = ros.node('bench_probe')
+    rows = raw_recorder(probe, JointState, 'joint_states', depth=10000)
+    every = raw_recorder(probe, JointState, 'joint_states', depth=10000)   # never cleared
+    if not ros.spin_until(lambda: len(rows) > 50, 60.0):
+        procs.check_alive()
+        raise RuntimeError(f'no lockstep progress within 60 s (logs {ctx.log_dir})')
+    usage = ros.measure(procs, ctx.duration, clear=[rows], warm_up=0.5)
+    window = [(t, decode_joint_state(raw)) for t, raw in rows]
+    stamps = [m.stamp_ns for _, m in window]
+    rtf = (stamps[-1] - stamps[0]) / (window[-1][0] - window[0][0])
+    steps_per_s = len(set(stamps)) / ((window[-1][0] - window[0][0]) * 1e-9)
+    cpu = sum(v['cpu_core'] for v in usage.values())
+    out = {'graph': graph, 'layout': layout, 'rate_hz': rate, 'real_time_factor': rtf,
+           'steps_per_s': steps_per_s, 'cpu_total_core': cpu,
+           'cpu_per_step_us': cpu / steps_per_s * 1e6, 'processes': usage}
+    if graph == 'suite':
+        out['fingerprint'] = fingerprint(ros, every)
+    out['table'] = [('real-time factor', f'{fmt(rtf, 2)}x ({fmt(steps_per_s)} steps/s at '
+                                         f'{rate:g} Hz)'),
+                    ('CPU total / per step', f'{fmt(cpu, 3)} core / '
+                                             f'{fmt(out["cpu_per_step_us"])} us')]
+    if 'fingerprint' in out:
+        out['table'].append(('fingerprint states', f'{len(out["fingerprint"])} in '
+                                                   f'{FINGERPRINT_S} s simulated'))
+    return out
+
+
+def fingerprint(ros, rows):
+    """{stamp: sha1 of the joint_states bytes} over FINGERPRINT_S of simulated time (the
+    rows recorded so far, then more until the window is passed)."""
+    lo, hi = (int(t * 1e9) for t in FINGERPRINT_S)
+    ros.spin_until(lambda: rows and decode_joint_state(rows[-1][1]).stamp_ns > hi, 60.0)
+    out = {}
+    for _t, raw in rows:
+        stamp = decode_joint_state(raw).stamp_ns
+        if lo <= stamp <= hi:
+            out[str(stamp)] = hashlib.sha1(raw).hexdigest()[:16]
+    return out
+
+
+def chain(ctx, rate=1000, relays=4):
+    """The issue's yardstick: four bare rclpy relays chained in one process at 1 kHz."""
+    procs = ctx.children()
+    procs.start('chain', node_proc_argv('chain', str(relays)), {'VSA_ARM_EXECUTOR': ctx.executor})
+    ros = ctx.ros()
+    probe = ros.node('bench_probe')
+    out = recorder(probe, JointState, 'chain/out')
+    pub = probe.create_publisher(JointState, 'chain/in', 10)
+
+    def send():
+        stamp = probe.get_clock().now()
+        pub.publish(joint_state(MOTORS, [0.5] * 4, [0.0] * 4, [0.0] * 4, stamp=stamp.to_msg()))
+    probe.create_timer(1.0 / rate, send)
+    if not ros.spin_until(lambda: len(out) > 10, 60.0):
+        raise RuntimeError('nothing came out of the relay chain within 60 s')
+    usage = ros.measure(procs, ctx.duration, clear=[out])['chain']
+    lat = summary_us([r[0] - r[1] for r in out])
+    legs = relays + 1      # probe -> relay0 -> ... -> relay3 -> probe
+    return {'relays': relays, 'rate_hz': rate, 'end_to_end': lat,
+            'hop_p50_us': lat['p50_us'] / legs, 'hop_p99_us': lat['p99_us'] / legs,
+            'cpu_total_core': usage['cpu_core'], 'rss_mb': usage['rss_mb'],
+            'table': [('per hop p50/p99', f'{fmt(lat["p50_us"] / legs)} / '
+                                          f'{fmt(lat["p99_us"] / legs)} us'),
+                      ('process CPU', f'{fmt(usage["cpu_core"], 3)} core')]}
+
+
+# The default launch and its mirror first: the figures the targets judge.
+register('loop_default', loop)
+register('mirror_default', loop, graph='mirror')
+register('chain_1000hz', chain)
+register('lockstep_single', lockstep_run)
+register('mirror_lockstep_single', lockstep_run, graph='mirror')
+register('loop_single', loop, layout='single')
+register('mirror_single', loop, graph='mirror', layout='single')
+register('loop_per_node', loop, quick=False, layout='per-node')
+register('mirror_per_node', loop, quick=False, graph='mirror', layout='per-node')
+register('loop_default_1000hz', loop, quick=False, rate=1000.0)
+register('mirror_default_1000hz', loop, quick=False, graph='mirror', rate=1000.0)
+register('lockstep_single_1000hz', lockstep_run, quick=False, rate=1000.0)
+register('lockstep_two', lockstep_run, quick=False, layout='two')
+_XML = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds')
+for _tag, _env in (('shm', {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}),
+                   ('udp', {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}),
+                   ('async', {'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}),
+                   ('no_intraprocess', {'FASTRTPS_DEFAULT_PROFILES_FILE':
+                                        os.path.join(_XML, 'no_intraprocess.xml')})):
+    register(f'loop_default_{_tag}', loop, quick=False, env=_env)
