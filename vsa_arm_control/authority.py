@@ -36,44 +36,52 @@ EXPECTED_WRITERS = {
 
 
 class CommandAuthority:
-    """The stamps of the plant's last ``window`` motor states and the commands refused."""
+    """The stamps of the plant's last ``window`` motor states (each with its index in
+    the order published) and the commands refused per motor. ``window`` may change."""
 
     def __init__(self, motors=MOTORS, window=COMMAND_STAMP_WINDOW):
         if window < 1:
             raise ValueError(f'window: must be >= 1 state, got {window}')
         self.window = int(window)
         self.refused = {m: 0 for m in motors}    # commands refused per motor
-        self._stamps = set()
+        self.state_index = -1                    # of the newest state published
+        self._index = {}                         # stamp [ns] -> state index
         self._order = deque()
 
     def published(self, stamp_ns: int):
         """The plant published a motor state stamped ``stamp_ns`` [ns] (repeats are one)."""
-        if stamp_ns in self._stamps:
+        if stamp_ns in self._index:
             return
-        self._stamps.add(stamp_ns)
+        self.state_index += 1
+        self._index[stamp_ns] = self.state_index
         self._order.append(stamp_ns)
-        if len(self._order) > self.window:
-            self._stamps.discard(self._order.popleft())
+        while len(self._order) > self.window:
+            self._index.pop(self._order.popleft(), None)
 
     def answers(self, stamp_ns: int) -> bool:
         """True when ``stamp_ns`` is the stamp of one of the recent states."""
-        return stamp_ns in self._stamps
+        return stamp_ns in self._index
+
+    def index_of(self, stamp_ns: int):
+        """The index of the recent state stamped ``stamp_ns``, or None."""
+        return self._index.get(stamp_ns)
 
     def judge(self, motors, stamp_ns: int) -> str:
         """None to accept a command for ``motors`` stamped ``stamp_ns``; else the reason
         (naming the motors), and the refusal is counted for each of them."""
-        if stamp_ns in self._stamps:
+        if stamp_ns in self._index:
             return None
         for m in motors:
             self.refused[m] = self.refused.get(m, 0) + 1
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
         return (f'motor_command for {", ".join(motors)} refused: its stamp {sec}.{nsec:09d} '
                 f'answers none of the last {self.window} motor_states of this plant (a '
-                'motor_pid stamps each command with the state it answers)')
+                'motor_pid stamps each command with the state it answers; an older one is '
+                'stale)')
 
     def clear(self):
         """Forget the states (a reset plant: commands answering old states are refused)."""
-        self._stamps.clear()
+        self._index.clear()
         self._order.clear()
 
 

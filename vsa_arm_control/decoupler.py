@@ -46,9 +46,10 @@ from typing import NamedTuple
 from .collision import CollisionReflex
 from .decoupler_config import CONFIG_SCHEMA, INPUT_RANGES, POLICIES, DecouplerConfig  # noqa: F401
 from .equilibrium import decouple, feasible_stiffness, half_stretch, max_tension, \
-    min_stretch, nearest_feasible, stiffness_of_motors
-from .impedance import bounded_damping, equilibrium_acceleration_max, \
-    injected_damping, load_integral_rate, motor_feedforward, spring_command
+    min_stretch, nearest_feasible, stiffness_of_motors, taut_window
+from .impedance import INTEGRAL_ERROR_BAND, bounded_damping, clutch_give, \
+    equilibrium_acceleration_max, injected_damping, load_integral_rate, motor_feedforward, \
+    spring_command
 from .model import ArmParams, gravity_torques, inverse_dynamics, mass_matrix, spring_force, \
     spring_stretch
 from .trajectory import Reference
@@ -84,6 +85,7 @@ class JointStatus(NamedTuple):
     flags: int                  # FLAG_* bits
     tension_margin: float       # N, least tendon tension at the commanded equilibrium - min
     load_estimate: float        # N m, the integral load estimate T_i
+    stiffness_aimed: float = 0.0  # N m/rad, where K is going (K_d, or what the load needs)
 
 
 class Decoupler:
@@ -98,6 +100,8 @@ class Decoupler:
         self.load_estimate = [0.0, 0.0]
         self.holding = False
         self._stiffness_raise = [0.0, 0.0]   # N m/rad, K used above the reference's
+        self._k_reference = [None, None]     # N m/rad, the reference's K last update
+        self._give = [1.0, 1.0]              # clutch g per joint (impedance.clutch_give)
         self._inertial = None                # N m, low-passed inertial feed-forward
         self._intervals = [None, None]       # feasible K interval per joint, last update
         self.problems = []                   # (key, text) for the node to log
@@ -166,7 +170,7 @@ class Decoupler:
         if self.started:
             self._replan(t, self.reference.target[:2], None)
 
-    def _replan(self, t, q_target, velocity):
+    def _replan(self, t, q_target, velocity, moved=None):
         (q_now, _, _), (k_now, _) = self.reference.sample(t)
         # A move to a new position raises K along its path before it starts; a stream
         # (setpoints with a velocity) keeps K_d and relies on the raise in update().
@@ -174,7 +178,7 @@ class Decoupler:
         k_path = self.stiffness_requested if streaming else self.path_stiffness(q_now, q_target)
         k_target = [max(k, k_min) for k, k_min in zip(self.stiffness_requested, k_path)]
         limits = self.motion_limits([min(a, b) for a, b in zip(k_now, k_target)])
-        if not self.reference.set_target(t, q_target, k_target, velocity, limits):
+        if not self.reference.set_target(t, q_target, k_target, velocity, limits, moved):
             self.problems.append(('plan', f'no trajectory to q = {list(q_target)} rad, K = '
                                   f'{[round(k, 3) for k in k_target]} N m/rad within the '
                                   'limits; the previous plan goes on'))
@@ -305,7 +309,7 @@ class Decoupler:
         dl_max = spring_stretch(s, max_tension(p, cfg.motor_torque_reserve))
         phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve)
         lim, passive = p.limits, (p.upper_arm.damping, p.forearm.damping)
-        theta, status, springs = [], [], []
+        theta, status, springs, slips = [], [], [], {}
         for j in range(2):
             load = tau_ff[j] + self.load_estimate[j]
             k, interval = self._stiffness(j, k_r[j], load, dt)
@@ -315,9 +319,16 @@ class Decoupler:
             d_inj = injected_damping(k, m_jj, passive[j], cfg.damping_ratio,
                                      cfg.motor_bandwidth)
             d_eff = bounded_damping(d_inj, k, m_jj, e, de, phi_acc_max)
-            tau_s, phi_d, saturated = spring_command(p, k, q[j], q_r[j], load - d_eff * de,
-                                                     dl_min, dl_max)
+            tau_s, phi_d, saturated, q_slip = spring_command(
+                p, k, q[j], q_r[j], load - d_eff * de, dl_min, dl_max, self._give[j])
+            if q_slip is not None:
+                slips[j] = q_slip
             inside = lim.lower[j] <= q[j] <= lim.upper[j]
+            # A push (not a load the integral learns: beyond its error band or the
+            # limits) that takes a tendon below its minimum tension is given way to.
+            pushed = (abs(e) > INTEGRAL_ERROR_BAND or not inside) and \
+                abs(tau_s) > taut_window(p, k, dl_min) + 1e-9
+            self._give[j] = clutch_give(self._give[j], pushed, dt, cfg.yield_time)
             rate = load_integral_rate(k, e, de, inside, m_jj, passive[j] + d_eff,
                                       cfg.load_integral_time)
             bound = cfg.load_integral_limit
@@ -328,14 +339,23 @@ class Decoupler:
                         lim.upper[j] + EQUILIBRIUM_MARGIN)
             theta += decouple(p, phi_d, k, 0.0)
             springs.append((k, tau_s, k_acc[j] / (2.0 * s.a * rs * rj * rj)))
-            flags = (FLAG_STIFFNESS_ADJUSTED if abs(k - self.stiffness_requested[j]) > 1e-9
-                     else 0) | (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
+            # Adjusted: the K aimed for (the reference's target, or a raise on top of the
+            # reference) is not K_d; a ramp towards K_d is not an adjustment.
+            aimed = max(self.reference.target[2 + j], k)
+            adjusted = self._stiffness_raise[j] > 1e-9 or \
+                abs(self.reference.target[2 + j] - self.stiffness_requested[j]) > 1e-9
+            flags = (FLAG_STIFFNESS_ADJUSTED if adjusted else 0) | \
+                (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
                 (FLAG_HOLDING if self.holding else 0) | (FLAG_SATURATED if saturated else 0) | \
                 (FLAG_COLLISION if collided else 0)
             least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
             status.append(JointStatus(q_r[j], self.stiffness_requested[j], k, interval[0],
                                       interval[1], flags, least - cfg.min_tension,
-                                      self.load_estimate[j]))
+                                      self.load_estimate[j], aimed))
+        if slips:
+            # Pushed beyond what the motors hold: the reference moves with the arm and
+            # plans back to the target from there (impedance.spring_command).
+            self._replan(t, self.reference.target[:2], None, slips)
         # theta_dot_d: differenced over at least RATE_DT_MIN (an update right after
         # another must not turn a small change into a huge velocity feed-forward).
         if self._theta_prev is None:
@@ -354,9 +374,14 @@ class Decoupler:
         """(K used, feasible interval) for joint j: the reference's K, plus what the present
         load needs beyond it, added at the stiffness rate limit and given back at
         stiffness_relax_rate (a periodic motion that needs it for part of its cycle does
-        not pump K up and down)."""
+        not pump K up and down). A rise of the reference's K uses up the raise first, so
+        a higher K_d is not added on top of it."""
         cfg = self.config
         interval = self._intervals[j] = self.feasible_interval(load)
+        prev = self._k_reference[j]
+        self._k_reference[j] = k_r
+        if prev is not None and k_r > prev:
+            self._stiffness_raise[j] = max(self._stiffness_raise[j] - (k_r - prev), 0.0)
         raise_to = max(nearest_feasible(k_r, interval) - k_r, 0.0)
         up, down = cfg.limits.stiffness_rate[j] * dt, cfg.stiffness_relax_rate * dt
         self._stiffness_raise[j] += min(max(raise_to - self._stiffness_raise[j], -down), up)

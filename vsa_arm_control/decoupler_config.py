@@ -65,6 +65,10 @@ CONFIG_SCHEMA = Schema([
           low=0.001, high=10.0),
     Param('torque_margin', 0.1, 'spring torque kept free for feedback when choosing the '
           'feasible stiffness', 'N m', low=0.0, high=20.0),
+    Param('yield_time', 0.2, 'a push the motors cannot hold is given way to (the reference '
+          'slips with the arm); the torque resisted falls from what the motors hold to what '
+          'keeps both tendons taut with this time constant; 0 = at once', 's', low=0.0,
+          high=100.0),
     Param('motor_torque_reserve', 0.3, 'fraction of the motor torque limit kept for motion '
           '(the rest may hold spring tension)', low=0.0, high=0.9),
     Param('trajectory.max_velocity', list(_LIMITS.velocity), 'joint velocity limits',
@@ -117,6 +121,7 @@ class DecouplerConfig:
     deflection_budget: float = 0.1         # rad
     jerk_time: float = 0.1                 # s
     motor_torque_reserve: float = 0.3      # fraction of the motor torque limit
+    yield_time: float = 0.2                # s
     limits: Limits = field(default_factory=Limits)
     setpoint_timeout: float = 0.0          # s, 0 = latch
     collision: CollisionConfig = field(default_factory=CollisionConfig)
