@@ -299,12 +299,12 @@ def test_on_the_plants_time_it_updates_once_per_period_of_stamps(ros):
         msg = joint_state(['shoulder', 'elbow'], bench.q, [0.0, 0.0], [0.0, 0.0])
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         bench.js.publish(msg)
-    for k in range(1, 9):
+    for k in range(1, 8):
         state(k)
     assert ros.spin_until(lambda: len(bench.motor) == 4, timeout=10.0)
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in bench.motor]
     assert stamps == [k * half for k in (1, 3, 5, 7)]   # one update per period, at its stamp
-    state(7)                                            # a republished state: the same output
+    state(7)                                # the newest state republished: the same output
     assert ros.spin_until(lambda: len(bench.motor) == 5, timeout=10.0)
     assert bench.motor[-1].header.stamp == bench.motor[-2].header.stamp
     assert list(bench.motor[-1].position) == list(bench.motor[-2].position)

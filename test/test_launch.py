@@ -100,7 +100,7 @@ def test_the_default_layout_is_a_control_and_a_plant_process(launched):
     proc, _env, _arm, _log = launched
     node_args = {tuple(a.split('=')[0] for a in proc_file(pid, 'cmdline') if '=vsa_arm_' in a)
                  for pid in children(proc.pid)}
-    assert node_args == {tuple(s.name for s in suite()[:5]), ('joint_sim',)}
+    assert node_args == {tuple(s.name for s in suite()[:-1]), ('joint_sim',)}
 
 
 def test_nodes_and_topics_are_complete_under_cpu_load(launched):
@@ -194,7 +194,7 @@ def test_the_launcher_names_a_process_that_died_and_stops(launched):
     assert proc.wait(timeout=WAIT) == 1
     log.seek(0)
     assert ('process control (decoupler, shoulder_m1_pid, shoulder_m2_pid, elbow_m1_pid, '
-            'elbow_m2_pid) was killed by SIGKILL; stopping the suite') in log.read()
+            'elbow_m2_pid, estimator) was killed by SIGKILL; stopping the suite') in log.read()
     end = time.monotonic() + 10.0
     while time.monotonic() < end and any(os.path.exists(f'/proc/{p}') for p in others):
         time.sleep(0.05)

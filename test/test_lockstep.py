@@ -66,4 +66,4 @@ def test_the_launcher_runs_lockstep_in_one_process_and_publishes_clock(ros):
         launcher.send_signal(2)
         _out, err = launcher.communicate(timeout=30.0)
     assert launcher.returncode == 0, err[-2000:]
-    assert '6 nodes in /vsa_arm (one process, lockstep)' in err
+    assert '7 nodes in /vsa_arm (one process, lockstep)' in err

@@ -83,9 +83,12 @@ def test_commands_merge_and_time_out_in_states_not_wall_time():
     assert stepped(c, 2) == (1.5, 0.0, 0.0, -6.0)             # saturated at 6 N m
     assert stepped(c) == (0.0, 0.0, 0.0, -6.0)                # state 0 is 3 states old now
     assert stepped(c) == (0.0,) * 4
-    assert c.command({'shoulder_m1': 1.0}, first) is None     # too old: ignored
-    assert c.command({'shoulder_m1': 1.0}, 12345) is None     # a stamp never published
-    assert c.command({'elbow_m1': 0.5}) == c.state_index      # unstamped: the newest
+    for stamp in (first, 12345, 0):                  # too old, never published, unstamped
+        with pytest.raises(ValueError, match='answers none of the last 3 motor_states'):
+            c.command({'shoulder_m1': 1.0}, stamp)
+    assert c.authority.refused == {'shoulder_m1': 3, 'shoulder_m2': 0, 'elbow_m1': 0,
+                                   'elbow_m2': 0}         # refusals counted per motor
+    assert c.command({'elbow_m1': 0.5}, c.time_ns) == c.state_index
     assert stepped(c) == (0.0, 0.0, 0.5, 0.0)
     # However long the wall time between steps: ages count states only.
     c.published(c.time_ns)                                    # a repeat is the same state
@@ -119,10 +122,11 @@ def test_lockstep_ready_needs_every_motor_to_answer_the_newest_state():
 def test_inputs_outside_their_range_are_refused(setter, good, bad, field):
     c = core()
     c.published(c.time_ns)
-    getattr(c, setter)(good)
+    apply = (lambda v: c.command(v, c.time_ns)) if setter == 'command' else getattr(c, setter)
+    apply(good)
     before = (dict(c._commands), c.external, c.sim.plant.payload)
     with pytest.raises(ValueError, match=field):
-        getattr(c, setter)(bad)
+        apply(bad)
     assert (dict(c._commands), c.external, c.sim.plant.payload) == before
 
 
@@ -135,7 +139,7 @@ def test_payload_and_external_torque_take_effect_at_the_next_step():
     torques = {'shoulder_m1': 0.9, 'shoulder_m2': 0.4, 'elbow_m1': -0.3, 'elbow_m2': 0.5}
     c.published(c.time_ns)
     for _ in range(50):
-        c.command(torques)
+        c.command(torques, c.time_ns)
         stepped(c)
     x = offline.run((0.9, 0.4, -0.3, 0.5, 0.1, -0.05), 50)
     assert c.state == x
@@ -144,8 +148,10 @@ def test_payload_and_external_torque_take_effect_at_the_next_step():
 def fault_by_a_runaway_motor():
     """shoulder_m1 unwinds at full torque: its tendon goes slack, the motor spins past -100 rad."""
     c = core(lockstep=True)
+    c.published(c.time_ns)
     for n in range(3000):
-        c.command({'shoulder_m1': -6.0, 'shoulder_m2': 0.0, 'elbow_m1': 0.0, 'elbow_m2': 0.0})
+        c.command({'shoulder_m1': -6.0, 'shoulder_m2': 0.0, 'elbow_m1': 0.0, 'elbow_m2': 0.0},
+                  c.time_ns)
         if not c.step():
             return c, n
         c.published(c.time_ns)
@@ -160,7 +166,8 @@ def test_absurd_state_stops_the_plant_and_holds_the_last_good_state():
     assert c.state == held[0:2] + (0.0, 0.0) + held[4:8] + (0.0,) * 4
     assert c.applied == (0.0,) * 4
     steps = c.steps
-    c.command({'shoulder_m1': 6.0})
+    c.published(c.time_ns)
+    c.command({'shoulder_m1': 6.0}, c.time_ns)
     assert not c.step() and c.sim.x == held and c.steps == steps + 1   # time runs on
     c.configure(dict(c.values, substeps=2), {'substeps'})
     assert c.fault                                                       # only reset clears
@@ -183,7 +190,7 @@ def test_reset_clears_inputs_and_payload():
     c.set_payload((1.0, 1.0))
     c.set_external_torque((0.3, 0.3))
     c.published(c.time_ns)
-    c.command({'elbow_m1': 2.0})
+    c.command({'elbow_m1': 2.0}, c.time_ns)
     c.step()
     c.reset()
     assert c.sim.plant.payload == (0.0, 0.0) and c.external == (0.0, 0.0)

@@ -27,7 +27,7 @@ def names(groups):
 
 
 def test_layouts():
-    control = ['decoupler'] + [f'{m}_pid' for m in MOTORS]
+    control = ['decoupler'] + [f'{m}_pid' for m in MOTORS] + ['estimator']
     two = process_groups()
     assert list(two) == ['control', 'plant']              # start order: the plant last
     assert names(two) == {'control': control, 'plant': ['joint_sim']}

@@ -56,6 +56,7 @@ joint_sim is the clock: its own timers run on the wall clock, whatever
 use_sim_time says.
 """
 
+import math
 import time
 
 from builtin_interfaces.msg import Time
@@ -68,9 +69,9 @@ from std_srvs.srv import Trigger
 
 from vsa_arm_control.diagnostics import steady_clock
 from vsa_arm_control.graph_watch import WriterWatch
-from vsa_arm_control.inputs import Rejections
+from vsa_arm_control.inputs import Bound, Rejections, checked_joint_state
 from vsa_arm_control.ros_common import PolledInputs, clock_ns, declare_model_parameters, \
-    float_array, latest_value_qos, named_values, on_demand_publisher, read_joint_state, \
+    float_array, latest_value_qos, on_demand_publisher, read_joint_state, \
     spin_nodes, stamp_parts
 from vsa_arm_control.ros_parameters import declare_schema, watch_parameters
 from vsa_arm_control.wire import JointStateEncoder
@@ -79,6 +80,8 @@ from .sim_core import SimCore, sim_schema
 from .sim_diagnostics import SimHealth
 
 THROTTLE_S = 2.0
+# motor_command: names, lengths and finite values here; the range (max_motor_effort) in the core
+COMMAND_FIELDS = {'effort': Bound(-math.inf, math.inf, 'N m', 'max_motor_effort')}
 STATUS_FIELDS = ('payload_upper_arm_tip', 'payload_forearm_tip', 'stop_torque_shoulder',
                  'stop_torque_elbow', 'fault')
 
@@ -162,7 +165,9 @@ class JointSimNode(PolledInputs, Node):
     def _on_command(self, raw: bytes):
         try:
             msg = read_joint_state(raw)
-            efforts = named_values(msg.name, msg.effort, MOTORS, field='motor_command.effort')
+            got = checked_joint_state('motor_command', msg, MOTORS, COMMAND_FIELDS, ('effort',),
+                                      subset=True)
+            efforts = got['effort']
             index = self.core.command(efforts, msg.stamp_ns)
         except ValueError as err:
             self._warn('motor_command', err)

@@ -214,12 +214,12 @@ class SimCore:
         Returns the index of that state; ValueError when out of range, naming no motor
         or answering none of the last ``command_window`` states (refused and counted)."""
         if not efforts:
-            raise ValueError('name: no motor named; expected a subset of '
+            raise ValueError('motor_command.name: no motor named; expected a subset of '
                              f'{", ".join(MOTORS)}')
         limit = self.values['max_motor_effort']
         bad = {m: v for m, v in efforts.items() if not abs(v) <= limit}
         if bad:
-            raise ValueError(f'effort: {bad} outside [-{limit:g}, {limit:g}] N m '
+            raise ValueError(f'motor_command.effort: {bad} outside [-{limit:g}, {limit:g}] N m '
                              f'(max_motor_effort)')
         index = self.authority.index_of(stamp_ns)
         if index is None:
@@ -237,13 +237,13 @@ class SimCore:
 
     def set_external_torque(self, values):
         """Disturbance torque per joint [N m], in force until the next one."""
-        self.external = self._checked('external_torque', values, 'N m',
+        self.external = self._checked('external_torque.data', values, 'N m',
                                       -self.values['max_external_torque'],
                                       self.values['max_external_torque'])
 
     def set_payload(self, values):
         """Point masses [kg] at the upper-arm tip (elbow) and forearm tip, from the next step."""
-        masses = self._checked('payload', values, 'kg', 0.0, self.values['max_payload'])
+        masses = self._checked('payload.data', values, 'kg', 0.0, self.values['max_payload'])
         self.sim.set_payload(masses)
 
     @staticmethod
