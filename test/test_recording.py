@@ -33,10 +33,11 @@ from vsa_arm_bringup.scenarios import impact_load
 from vsa_arm_bringup.scenarios.runner import run_scenario
 from vsa_arm_bringup.testing import reserved_domain
 from vsa_arm_control.decoupler import STATUS_FIELDS
+from vsa_arm_control.rates import LOOP_RATE_HZ
 from vsa_arm_control.wire import JointStateEncoder
 
 WAIT = 120.0          # s, bounds a failure only
-STEP_NS = 1_000_000
+STEP_NS = round(1e9 / LOOP_RATE_HZ)
 
 
 def read_bag(path):
@@ -92,7 +93,7 @@ def test_headless_recording_holds_every_step(tmp_path):
     runs = impact_load.runs(quick=True)
     (result,) = run_scenario(impact_load, runs=runs, record=str(tmp_path), progress=False)
     topics = read_bag(tmp_path / 'impact_load_01')
-    steps = int(round(runs[0].total_time * 1000))
+    steps = int(round(runs[0].total_time * LOOP_RATE_HZ))
     for topic in ('/vsa_arm/joint_states', '/clock', '/vsa_arm/spring_tension'):
         assert len(topics[topic]) == steps
     stamps = header_stamps(topics['/vsa_arm/joint_states'])
@@ -186,7 +187,7 @@ def test_bag_info_and_plot(tmp_path, capsys):
     bag = str(tmp_path / 'impact_load_01')
     assert cli.main(['bag', 'info', bag]) == 0
     out = capsys.readouterr().out
-    steps = int(round(impact_load.runs(quick=True)[0].total_time * 1000))
+    steps = int(round(impact_load.runs(quick=True)[0].total_time * LOOP_RATE_HZ))
     assert 'Storage id:        mcap' in out
     assert '/vsa_arm/joint_states' in out and f'Count: {steps} ' in out
     png = tmp_path / 'q.png'

@@ -269,7 +269,8 @@ class DecouplerNode(PolledInputs, Node):
         while self.core.problems:
             self._warn(*reversed(self.core.problems.pop(0)))
         for joint, st in zip(self.joints, status):
-            if st.flags & 1:
+            if st.flags & 1 and not st.stiffness_min - 1e-6 <= st.stiffness_requested <= \
+                    st.stiffness_max + 1e-6:                  # not a transient raise on the way
                 self._warn(f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not '
                            f'feasible under the present load (feasible [{st.stiffness_min:.3g}'
                            f', {st.stiffness_max:.3g}]); raised to {st.stiffness_aimed:.3g}')

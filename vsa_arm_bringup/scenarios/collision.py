@@ -27,7 +27,7 @@ from vsa_arm_control.model import ArmParams
 from vsa_arm_sim import experiments as ex
 from vsa_arm_sim.plant_params import ContactParams
 
-from .definition import CONTACT_LEAD, Command, Run, tip_position
+from .definition import CONTACT_LEAD, PAPER_DECOUPLER, STEP, Command, Run, tip_position
 
 NAME = 'collision'
 FIGURE = 'fig. 14'
@@ -46,7 +46,7 @@ TARGET = math.radians(-20.0)           # commanded through the sensor
 ELBOW_STIFFNESS = 10.0
 SENSOR_STIFFNESS = 1.0e6               # N/m
 SENSOR_DAMPING = 5.0e6                 # N s/m^2
-SUBSTEPS = 4
+SUBSTEPS = round(STEP / 0.25e-3)      # RK4 sub-steps of 0.25 ms: the stiff sensor contact
 DURATION = 1.5
 # Metrics vsa_arm scenario prints per run.
 HEADLINE = (
@@ -71,7 +71,7 @@ def runs(quick=False, stiffness=STIFFNESS, starts=STARTS, decoupler=None, durati
                 start=(q0, -q0), stiffness=(k, ELBOW_STIFFNESS), duration=duration,
                 commands=(Command(-CONTACT_LEAD, contact=contact),
                           Command(0.0, setpoint=(TARGET, -TARGET))),
-                substeps=SUBSTEPS, decoupler=dict(decoupler or {}))
+                substeps=SUBSTEPS, decoupler={**PAPER_DECOUPLER, **(decoupler or {})})
             for q0 in starts for k in stiffness]
 
 

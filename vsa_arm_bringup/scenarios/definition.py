@@ -19,11 +19,15 @@ import math
 import numpy as np
 
 from vsa_arm_control.model import ArmParams
+from vsa_arm_control.rates import LOOP_PERIOD_S, LOOP_RATE_HZ, SIM_SUBSTEPS
 from vsa_arm_sim.plant_params import ContactParams
 
-STEP = 1e-3            # s, the plant's step (joint_sim step_rate 1 kHz)
-STREAM_RATE = 500.0    # Hz, streamed setpoints (the decoupler's update rate)
+STEP = LOOP_PERIOD_S          # s, the plant's step (joint_sim step_rate)
+STREAM_RATE = LOOP_RATE_HZ    # Hz, streamed setpoints (the decoupler's update rate)
 CONTACT_LEAD = 0.5     # s before t = 0 at which a run's floor contact is switched on
+# The paper's rig has no collision reflex: its experiments run with detection only (the
+# decoupler's events are still reported); the collision experiment sets its own reaction.
+PAPER_DECOUPLER = {'collision.reaction': 'none'}
 
 
 @dataclass(frozen=True)
@@ -55,8 +59,8 @@ class Run:
     duration: float
     commands: tuple = ()
     settle: float = 3.0
-    decoupler: dict = field(default_factory=dict)
-    substeps: int = 1
+    decoupler: dict = field(default_factory=lambda: dict(PAPER_DECOUPLER))
+    substeps: int = SIM_SUBSTEPS
     joint: int = 0                  # the joint the experiment is about
 
     def timeline(self):

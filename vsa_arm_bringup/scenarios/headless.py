@@ -1,7 +1,7 @@
 """Replay a scenario Run on the pure loop (vsa_arm_sim.headless.HeadlessArm).
 
-The same decoupler, PIDs and plant as the node suite, with the suite's timing
-(plant at 1 kHz, decoupler at 500 Hz), stepped as fast as the machine
+The same decoupler (its collision reflex included), PIDs and plant as the node
+suite, with the suite's timing (vsa_arm_control.rates), stepped as fast as the machine
 allows and deterministic. A fresh arm per run starts hanging at rest, as
 joint_sim does. Commands act before the step that starts at their time.
 
@@ -28,7 +28,7 @@ PROGRESS_EVERY = 250      # steps between progress callbacks
 
 def make_arm(run) -> HeadlessArm:
     """A HeadlessArm for ``run``: its decoupler settings and RK4 sub-steps."""
-    arm = HeadlessArm(config=DecouplerConfig.from_values(run.decoupler))
+    arm = HeadlessArm(config=DecouplerConfig.from_values(run.decoupler), collision=True)
     arm.sim.substeps = int(run.substeps)
     return arm
 

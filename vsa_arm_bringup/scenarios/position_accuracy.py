@@ -21,7 +21,7 @@ import numpy as np
 
 from vsa_arm_sim import experiments as ex
 
-from .definition import Command, Run
+from .definition import PAPER_DECOUPLER, Command, Run
 
 NAME = 'position_accuracy'
 FIGURE = 'fig. 10'
@@ -56,7 +56,7 @@ def runs(quick=False, stiffness=STIFFNESS, controllers=tuple(CONTROLLERS)):
                 inputs={'controller': c, 'stiffness': k, 'target': TARGET},
                 start=(0.0, 0.0), stiffness=(k, ELBOW_STIFFNESS), duration=HOLD,
                 commands=(Command(0.0, setpoint=(TARGET, 0.0)),),
-                decoupler=dict(CONTROLLERS[c]))
+                decoupler={**PAPER_DECOUPLER, **CONTROLLERS[c]})
             for c in controllers for k in stiffness]
 
 

@@ -2,12 +2,12 @@
 
 Each run starts the whole suite (decoupler, four motor_pid, joint_sim, the
 config file's parameters) in this process on one executor, fresh, so every
-run starts from the hanging arm as the headless runner does. joint_sim runs
-in lockstep (one step per full set of motor commands) and publishes /clock;
-the other nodes use simulated time, and the decoupler updates on its timer
-only (``update_on_setpoint`` off: that gate is timed by the wall clock, which
-would make a run depend on the machine's load). The suite then runs as fast
-as the machine lets it and its time does not stretch under load.
+run starts from the hanging arm as the headless runner does. The suite runs
+in lockstep as ``vsa_arm_launch --lockstep`` does (suite.lockstep): joint_sim
+steps once per full set of motor commands and publishes /clock; the decoupler
+and the PIDs take their time from the state stamps. The suite then runs as
+fast as the machine lets it, deterministically, and its time does not
+stretch under load.
 
 The driver works in simulated time read from the joint_states stamps: it
 sends the start setpoint (acknowledged), then each command once that time
@@ -68,15 +68,13 @@ def scenario_domain(domain_id=None):
 
 
 def suite_overrides(run):
-    """{node: {parameter: value}} for ``run``: lockstep, simulated time, its settings."""
-    sim_time = {'use_sim_time': True}
-    out = {s.name: dict(sim_time) for s in suite()}
-    # On its simulated-time timer only, as in the pure loop: the extra update on a
-    # setpoint is gated by the wall clock, which would make a run depend on the load.
-    out['decoupler']['update_on_setpoint'] = False
+    """{node: {parameter: value}} for ``run``: lockstep (suite.lockstep's parameters: the
+    plant steps once per full set of commands, the controllers take their time from the
+    state stamps), simulated time, its settings."""
+    out = {s.name: dict(s.lockstep) for s in suite()}
     out['decoupler'].update(run.decoupler)
     out['decoupler'].update({f'{j}.stiffness': float(k) for j, k in zip(JOINTS, run.stiffness)})
-    out['joint_sim'] = {'lockstep': True, 'publish_clock': True, 'substeps': int(run.substeps)}
+    out['joint_sim']['substeps'] = int(run.substeps)
     return out
 
 
