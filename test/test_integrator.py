@@ -8,7 +8,9 @@ scripted piecewise-constant motor torques (taut, slack and saturating) and
 through contact and end-stop impacts; undamped, unforced motion conserves
 energy to the stated tolerance, also bouncing off an end stop; the
 Simulation wrapper keeps time, resets, and swaps the plant (a payload)
-without recompiling the numba kernel.
+without recompiling the numba kernel; its contact_peak option leaves the
+state unchanged and records the largest floor force at the sub-step ends
+and the time in contact counted in sub-steps.
 
 Error bounds at dt = 1 ms, checked at the 0.1 s segment ends (measured worst
 case in brackets; the bounds leave a margin of 4 or more):
@@ -196,3 +198,26 @@ def test_set_payload_swaps_the_plant_without_recompiling(jit):
     assert fresh.run(ZERO_U, 20) == x
     assert x != Simulation(ArmPlant(), DT, 1, TAUT, jit=jit).run(ZERO_U, 40)
     assert len(jit_kernel().signatures) == signatures == 1
+
+
+@pytest.mark.parametrize('jit', [False, True], ids=['python', 'numba'])
+def test_contact_peak_is_the_largest_force_at_the_substep_ends(jit):
+    plant = ArmPlant(ArmParams(), FLOOR, EndStopParams(enabled=False))
+    n = 4
+    tracked = Simulation(plant, DT, n, DROP, jit=jit, contact_peak=True)
+    plain = Simulation(plant, DT, n, DROP, jit=jit)
+    fine = Simulation(plant, DT / n, 1, DROP, jit=jit)     # one step per sub-step
+    peaks, sampled = [], []
+    for _ in range(150):
+        x = tracked.step(ZERO_U)
+        assert x == plain.step(ZERO_U)                    # the same state
+        forces = [plant.outputs(fine.step(ZERO_U)).contact_force[1] for _ in range(n)]
+        assert x == fine.x
+        assert tracked.peak_contact_force == max(forces)
+        assert tracked.contact_time == pytest.approx(DT / n * sum(f > 0.0 for f in forces))
+        peaks.append(tracked.peak_contact_force)
+        sampled.append(forces[-1])
+    assert max(sampled) > 0.0 and max(peaks) > max(sampled)   # it bounced, between samples
+    tracked.set_plant(ArmPlant())                              # no floor: no force
+    tracked.step(ZERO_U)
+    assert tracked.peak_contact_force == tracked.contact_time == 0.0

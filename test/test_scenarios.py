@@ -8,8 +8,11 @@ The physics their metrics must show, on shortened runs:
 * bare equilibrium-point control (no load model) settles where K (q_d - q)
   = G(q) on both joints; the suite's controller at the target within 0.1 %;
 * the collision: the suite's softer shoulder arrives slower and hits with less
-  force; at one reference speed the impact peak (the link's inertia, ~6 ms) is
-  the same within 10 % at both stiffnesses, and grows with the impact speed;
+  force, the contact lasting 5-8 ms (the paper's ~6 ms); at one reference speed
+  the impact peak is the same within 3 % at both stiffnesses and grows with the
+  impact speed; coasting at its speed limit (from 60 deg) it is, within 3 %, that
+  of the links' effective mass at the tip alone on the sensor (a 1-DOF
+  Hunt-Crossley impact): the springs keep the motors out of a ~6 ms impact;
 * stiffness stages: the arm's K reaches each feasible K_d within 1 %, a K_d
   below the feasible minimum is raised to it, and both tensions match eq. 1
   at the stage's motor angles;
@@ -90,7 +93,7 @@ def test_collision_softer_arm_hits_slower_and_softer():
     assert soft['impact_speed'] < stiff['impact_speed']
     assert soft['peak_contact_force'] < stiff['peak_contact_force']
     for m in (soft, stiff):
-        assert 0.003 <= m['contact_duration'] <= 0.01       # the paper's ~6 ms
+        assert 0.005 <= m['contact_duration'] <= 0.008      # the paper's ~6 ms
 
 
 def test_collision_at_one_speed_the_impact_is_the_links_inertia():
@@ -103,9 +106,38 @@ def test_collision_at_one_speed_the_impact_is_the_links_inertia():
         soft, stiff = by[start, 4.0], by[start, 8.0]
         assert soft['impact_speed'] == pytest.approx(stiff['impact_speed'], rel=0.02)
         assert soft['peak_contact_force'] == pytest.approx(stiff['peak_contact_force'],
-                                                           rel=0.10)
+                                                           rel=0.03)
     assert by[60, 8.0]['impact_speed'] > 1.2 * by[30, 8.0]['impact_speed']
     assert by[60, 8.0]['peak_contact_force'] > by[30, 8.0]['peak_contact_force']
+    mass = tip_mass(collision.CONTACT_ANGLE)
+    for k in (4.0, 8.0):
+        m = by[60, k]
+        assert m['peak_contact_force'] == pytest.approx(
+            hunt_crossley_peak(mass, m['impact_speed']), rel=0.03)
+
+
+def tip_mass(q1):
+    """Effective mass [kg] of the links at the tip, vertically, forearm vertical (q2 = -q1),
+    both joints free: 1 / (J M(q)^-1 J^T), J the tip's vertical Jacobian (elbow term 0)."""
+    from vsa_arm_sim.plant_params import lumped_constants
+    k = lumped_constants(PARAMS)
+    c2 = math.cos(-q1)
+    m11, m12, m22 = k['alpha'] + 2 * k['beta'] * c2, k['delta'] + k['beta'] * c2, k['delta']
+    lever = k['l1'] * math.sin(q1)
+    return (m11 * m22 - m12 ** 2) / (m22 * lever ** 2)
+
+
+def hunt_crossley_peak(mass, speed, h=1e-7):
+    """Peak force [N] of a mass hitting the sensor at ``speed`` (F = d (k + c d'), semi-implicit
+    Euler in steps of h)."""
+    depth, rate, peak = 0.0, speed, 0.0
+    k, c = collision.SENSOR_STIFFNESS, collision.SENSOR_DAMPING
+    while rate > 0.0 or depth > 0.0:
+        force = max(depth * (k + c * rate), 0.0)
+        peak = max(peak, force)
+        rate -= force / mass * h
+        depth += rate * h
+    return peak
 
 
 def test_stiffness_stages_reach_feasible_targets_with_the_tensions_of_eq_1():

@@ -8,9 +8,11 @@ plant, the decoupler and the PIDs are the same code at the same rates.
   step (0.003 rad RMS), max_deflection within 2 %, settling_time within 0.05 s;
 * position_tracking's sine (a setpoint streamed at 500 Hz with its rate): the
   same trace bounds, rms_error within 5 %;
-* collision (contact parameters of joint_sim, 4 RK4 sub-steps): impact speed
-  within 3 %, contact start within 5 ms and duration within 1 ms, and the
-  peak force within 10 % (a ~6 ms pulse sampled every 1 ms).
+* collision (contact parameters of joint_sim, RK4 sub-steps of 0.25 ms): impact
+  speed within 3 %, contact start within 5 ms and duration within 3 ms, and the
+  peak force: the pure loop takes the largest force at the sub-step ends, the
+  suite publishes one sample per 2 ms plant step of a ~6 ms pulse, so the suite's
+  peak is at most 3 % above the pure loop's and at most 25 % below.
 """
 
 import numpy as np
@@ -55,7 +57,8 @@ def test_collision_through_the_suite_agrees_with_the_pure_loop():
     assert hm['peak_contact_force'] > 100.0
     assert rm['impact_speed'] == pytest.approx(hm['impact_speed'], rel=0.03)
     assert rm['contact_time'] == pytest.approx(hm['contact_time'], abs=0.005)
-    assert rm['contact_duration'] == pytest.approx(hm['contact_duration'], abs=0.0011)
-    # The force is sampled once per plant step (2 ms) during a ~6 ms contact: the step or
-    # two a command lands later through DDS moves the samples along the pulse.
-    assert rm['peak_contact_force'] == pytest.approx(hm['peak_contact_force'], rel=0.25)
+    assert rm['contact_duration'] == pytest.approx(hm['contact_duration'], abs=0.003)
+    # The suite samples the force once per plant step (2 ms) during a ~6 ms contact; the
+    # pure loop's peak is over the sub-steps.
+    assert 0.75 * hm['peak_contact_force'] <= rm['peak_contact_force'] \
+        <= 1.03 * hm['peak_contact_force']

@@ -258,10 +258,18 @@ def make_arm_stepper(plant: ArmPlant, jit=None):
 
 
 class Simulation:
-    """Time, state and the fused stepper: ``sim.step(u)`` advances dt [s]."""
+    """Time, state and the fused stepper: ``sim.step(u)`` advances dt [s].
+
+    ``contact_peak=True``: ``step`` also records ``peak_contact_force``, the largest
+    floor force F_y [N] at the ends of the step's RK4 sub-steps, and ``contact_time``,
+    the part of the step [s] the tip was on the floor (sub-steps ending with a force,
+    times their length); both 0 without contact. A short impact is so measured at
+    the sub-step rate, not once per step. The sub-steps are then taken one call
+    each: the same arithmetic, the same state.
+    """
 
     def __init__(self, plant: ArmPlant, dt: float = 1e-3, substeps: int = 1, x0=None,
-                 jit=None):
+                 jit=None, contact_peak=False):
         if not dt > 0.0:
             raise ValueError(f'dt must be > 0 s, got {dt}')
         if int(substeps) != substeps or substeps < 1:
@@ -270,6 +278,9 @@ class Simulation:
         self.substeps = int(substeps)
         self.x0 = tuple(x0) if x0 is not None else initial_state()
         self._jit = jit                  # see make_arm_stepper
+        self.contact_peak = bool(contact_peak)
+        self.peak_contact_force = 0.0
+        self.contact_time = 0.0
         self.set_plant(plant)
         self.reset()
 
@@ -300,7 +311,18 @@ class Simulation:
 
     def step(self, u):
         """Advance one control step with inputs u held; returns the new state."""
-        self.x = self._step(self.x, u, self.dt, self.substeps)
+        if self.contact_peak and self.plant.contact.enabled:
+            x, h, peak, touched, outputs = self.x, self.dt / self.substeps, 0.0, 0, \
+                self.plant.outputs
+            for _ in range(self.substeps):
+                x = self._step(x, u, h, 1)
+                force = outputs(x).contact_force[1]
+                peak = max(peak, force)
+                touched += force > 0.0
+            self.x, self.peak_contact_force, self.contact_time = x, peak, touched * h
+        else:
+            self.x = self._step(self.x, u, self.dt, self.substeps)
+            self.peak_contact_force = self.contact_time = 0.0
         self.steps += 1
         return self.x
 

@@ -4,15 +4,16 @@ The shoulder starts at 30 or 60 deg with the forearm vertical (elbow
 setpoint -q1: q1 + q2 = 0, elbow K 10 N m/rad, the stiffest, so it stays
 vertical), at K_d 4 or 8 N m/rad (the paper's 400, 800 N cm/rad). A stiff
 sensor (joint_sim's floor contact: 1e6 N/m, Hunt-Crossley damping
-5e6 N s/m^2, so an impact lasts ~6 ms as in the paper; 4 RK4 sub-steps per
-1 ms step resolve it) lies under the tip at the height the tip reaches at
+5e6 N s/m^2, so an impact lasts ~6 ms as in the paper; RK4 sub-steps of
+0.25 ms resolve it) lies under the tip at the height the tip reaches at
 q1 = 20 deg. At t = 0 the shoulder is commanded to -20 deg (the forearm kept
 vertical), i.e. through the sensor, with the suite's default reference
 limits (the decoupler lowers the acceleration of a softer joint, so the
 softer arm arrives slower).
 
 Metrics: peak_contact_force [N] (the first impact's peak), contact_duration
-[s] (the first contact), contact_time [s] (when it starts), impact_speed
+[s] (the first contact; both from the Trace, headless at the sub-step rate,
+--ros once per plant step), contact_time [s] (when it starts), impact_speed
 [m/s] (the tip's downward speed just before it), max_contact_force [N]
 (the whole run: after the impact the frictionless tip slides on the
 sensor and may strike again), stiffness_used (the decoupler's K at the
@@ -85,11 +86,13 @@ def metrics(run, trace):
         return {**out, 'peak_contact_force': 0.0, 'contact_duration': 0.0,
                 'contact_time': None, 'impact_speed': 0.0}
     start, end, peak = hit
+    first = trace.window(start, end) & (force > 0.0)
     i = int(np.searchsorted(trace.t, start)) - 1
     q1, q2 = trace.q[i]
     w1, w2 = trace.dq[i]
     l1, l2 = params.upper_arm.length, params.forearm.length
     vy = (l1 * math.sin(q1) + l2 * math.sin(q1 + q2)) * w1 + l2 * math.sin(q1 + q2) * w2
-    out.update(peak_contact_force=peak, contact_duration=end - start, contact_time=start,
+    out.update(peak_contact_force=peak, contact_duration=float(np.sum(trace.in_contact[first])),
+               contact_time=start,
                impact_speed=float(-vy), stiffness_used=float(trace.stiffness_used[i, 0]))
     return out

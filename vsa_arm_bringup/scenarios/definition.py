@@ -134,7 +134,11 @@ class Trace:
     q_ref / stiffness_used: the decoupler's reference q_r and the stiffness it
     used (raised above K_d when K_d is infeasible); stiffness: the arm's actual
     K (eq. 12 when both tendons are taut); tension: spring tensions, motors
-    order; contact_force: the floor's normal force on the tip (0 without contact).
+    order; contact_force: the floor's normal force on the tip (0 without contact):
+    headless, the step's largest at its RK4 sub-step ends; ``--ros``, at the step's
+    end (joint_sim's contact_force topic); in_contact: the part of the step [s] the
+    tip was on the floor (headless: counted in sub-steps; ``--ros``: the whole step
+    when its force is > 0).
     """
 
     t: np.ndarray
@@ -145,14 +149,19 @@ class Trace:
     stiffness: np.ndarray
     tension: np.ndarray
     contact_force: np.ndarray
+    in_contact: np.ndarray
     source: str = 'headless'
 
     @classmethod
     def from_rows(cls, rows, source):
-        """From rows (t, q1, q2, dq1, dq2, qr1, qr2, ku1, ku2, k1, k2, F1..F4, Fc)."""
-        a = np.asarray(rows, float).reshape(-1, 16)
+        """From rows (t, q1, q2, dq1, dq2, qr1, qr2, ku1, ku2, k1, k2, F1..F4, Fc[, in
+        contact]); without the last column, a step is in contact when Fc > 0."""
+        a = np.asarray(rows, float)
+        a = a.reshape(-1, a.shape[-1] if a.size else 16)
+        if a.shape[1] == 16:
+            a = np.column_stack([a, np.where(a[:, 15] > 0.0, STEP, 0.0)])
         return cls(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:7], a[:, 7:9], a[:, 9:11],
-                   a[:, 11:15], a[:, 15], source)
+                   a[:, 11:15], a[:, 15], a[:, 16], source)
 
     def window(self, t0=-math.inf, t1=math.inf):
         """Boolean mask of t0 <= t <= t1."""

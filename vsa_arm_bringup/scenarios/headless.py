@@ -3,7 +3,10 @@
 The same decoupler (its collision reflex included), PIDs and plant as the node
 suite, with the suite's timing (vsa_arm_control.rates), stepped as fast as the machine
 allows and deterministic. A fresh arm per run starts hanging at rest, as
-joint_sim does. Commands act before the step that starts at their time.
+joint_sim does. Commands act before the step that starts at their time. The
+contact force of a step is its largest at the ends of the RK4 sub-steps and
+its time in contact is counted in sub-steps (Simulation.contact_peak), so a
+short impact is not sampled at the step rate.
 
 ``HeadlessBag`` writes what the suite would publish (joint_states,
 motor_states, motor_setpoint, joint_stiffness, spring_tension,
@@ -30,6 +33,7 @@ def make_arm(run) -> HeadlessArm:
     """A HeadlessArm for ``run``: its decoupler settings and RK4 sub-steps."""
     arm = HeadlessArm(config=DecouplerConfig.from_values(run.decoupler), collision=True)
     arm.sim.substeps = int(run.substeps)
+    arm.sim.contact_peak = True          # the contact force at the sub-step rate
     return arm
 
 
@@ -86,7 +90,7 @@ def run_headless(run, progress=None, bag=None) -> Trace:
             x = arm.x
             rows.append((t + arm.dt, x[0], x[1], x[2], x[3], s0.q_command, s1.q_command,
                          s0.stiffness_effective, s1.stiffness_effective, *out.stiffness,
-                         *out.tension, out.contact_force[1]))
+                         *out.tension, arm.sim.peak_contact_force, arm.sim.contact_time))
         if progress is not None and (k + 1) % PROGRESS_EVERY == 0:
             progress(PROGRESS_EVERY * arm.dt)
             done += PROGRESS_EVERY

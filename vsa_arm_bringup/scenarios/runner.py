@@ -30,7 +30,7 @@ CSV_COLUMNS = ('run', 'label', 't', 'q_shoulder', 'q_elbow', 'q_d_shoulder', 'q_
                'q_ref_shoulder', 'q_ref_elbow', 'K_d_shoulder', 'K_d_elbow',
                'K_used_shoulder', 'K_used_elbow', 'K_shoulder', 'K_elbow',
                'F_shoulder_m1', 'F_shoulder_m2', 'F_elbow_m1', 'F_elbow_m2',
-               'contact_force', 'dq_shoulder', 'dq_elbow')
+               'contact_force', 'in_contact', 'dq_shoulder', 'dq_elbow')
 
 
 @dataclass
@@ -168,7 +168,7 @@ def csv_rows(module, results):
         k_d = r.run.stiffness_requested(tr.t[idx])
         cols = np.column_stack([tr.t[idx], tr.q[idx], q_d, tr.q_ref[idx], k_d,
                                 tr.stiffness_used[idx], tr.stiffness[idx], tr.tension[idx],
-                                tr.contact_force[idx], tr.dq[idx]])
+                                tr.contact_force[idx], tr.in_contact[idx], tr.dq[idx]])
         rows.extend([i + 1, r.run.label, *(f'{v:.6g}' for v in row)] for row in cols)
     return rows
 
