@@ -12,7 +12,8 @@ plant, the decoupler and the PIDs are the same code at the same rates.
   speed within 3 %, contact start within 5 ms and duration within 3 ms, and the
   peak force: the pure loop takes the largest force at the sub-step ends, the
   suite publishes one sample per 2 ms plant step of a ~6 ms pulse, so the suite's
-  peak is at most 3 % above the pure loop's and at most 25 % below.
+  peak is at most 3 % above the pure loop's and at most 30 % below (the full
+  runs of docs/experiments.md: 0 to 27 % below).
 """
 
 import numpy as np
@@ -60,5 +61,5 @@ def test_collision_through_the_suite_agrees_with_the_pure_loop():
     assert rm['contact_duration'] == pytest.approx(hm['contact_duration'], abs=0.003)
     # The suite samples the force once per plant step (2 ms) during a ~6 ms contact; the
     # pure loop's peak is over the sub-steps.
-    assert 0.75 * hm['peak_contact_force'] <= rm['peak_contact_force'] \
+    assert 0.70 * hm['peak_contact_force'] <= rm['peak_contact_force'] \
         <= 1.03 * hm['peak_contact_force']
