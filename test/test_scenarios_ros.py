@@ -9,11 +9,9 @@ plant, the decoupler and the PIDs are the same code at the same rates.
 * position_tracking's sine (a setpoint streamed at 500 Hz with its rate): the
   same trace bounds, rms_error within 5 %;
 * collision (contact parameters of joint_sim, RK4 sub-steps of 0.25 ms): impact
-  speed within 3 %, contact start within 5 ms and duration within 3 ms, and the
-  peak force: the pure loop takes the largest force at the sub-step ends, the
-  suite publishes one sample per 2 ms plant step of a ~6 ms pulse, so the suite's
-  peak is at most 3 % above the pure loop's and at most 30 % below (the full
-  runs of docs/experiments.md: 0 to 27 % below).
+  speed within 3 %, contact start within 5 ms, duration within 3 ms (the suite
+  counts whole 2 ms steps in contact, the pure loop sub-steps), and the peak
+  force within 3 % (both the largest at the RK4 sub-step ends of a ~6 ms pulse).
 """
 
 import numpy as np
@@ -59,7 +57,4 @@ def test_collision_through_the_suite_agrees_with_the_pure_loop():
     assert rm['impact_speed'] == pytest.approx(hm['impact_speed'], rel=0.03)
     assert rm['contact_time'] == pytest.approx(hm['contact_time'], abs=0.005)
     assert rm['contact_duration'] == pytest.approx(hm['contact_duration'], abs=0.003)
-    # The suite samples the force once per plant step (2 ms) during a ~6 ms contact; the
-    # pure loop's peak is over the sub-steps.
-    assert 0.70 * hm['peak_contact_force'] <= rm['peak_contact_force'] \
-        <= 1.03 * hm['peak_contact_force']
+    assert rm['peak_contact_force'] == pytest.approx(hm['peak_contact_force'], rel=0.03)

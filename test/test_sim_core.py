@@ -14,7 +14,8 @@ step; a non-finite or absurd state stops the plant: the step is undone, the
 fault names the state entry, the published state is the last good one with
 zero velocities and zero applied torque, time keeps running, nothing but
 reset restarts it; configure swaps the contact and stops keeping the state and
-payload.
+payload; the contact force to publish is the largest at the step's RK4 sub-step
+ends (0 after a reset).
 """
 
 import math
@@ -213,3 +214,23 @@ def test_configure_swaps_contact_and_stops_keeping_state_and_payload():
     assert c.sim.x == x                                        # used on the next reset
     c.reset()
     assert c.state[0:2] == (0.5, 0.5)
+
+
+def test_contact_force_is_the_largest_at_the_substep_ends():
+    drop = {'initial.joint_positions': [0.9, -0.9],
+            'initial.motor_positions': [0.2, 0.2, 0.5, 0.5], 'contact.enabled': True,
+            'contact.height': -0.45, 'contact.stiffness': 1e5,
+            'contact.damping': 0.0, 'substeps': 4}
+    c = core(**{k.replace('.', '__'): v for k, v in drop.items()})
+    fine = Simulation(c.sim.plant, 1.0 / LOOP_RATE_HZ / 4, 1, c.sim.x, jit=False)
+    peaks, ends = [], []
+    for _ in range(60):                  # no commands: zero torque, the tip drops on the floor
+        c.step()
+        forces = [c.sim.plant.outputs(fine.step((0.0,) * 6)).contact_force[1] for _ in range(4)]
+        assert c.state == fine.x
+        assert c.contact_force() == (0.0, max(forces))
+        peaks.append(max(forces))
+        ends.append(forces[-1])
+    assert max(ends) > 0.0 and max(peaks) > max(ends)      # the peak fell between step ends
+    c.reset()
+    assert c.contact_force() == c.outputs().contact_force

@@ -303,6 +303,7 @@ class Simulation:
             self.x0 = tuple(x0)
         self.x = self.x0
         self.steps = 0
+        self.peak_contact_force = self.contact_time = 0.0
 
     @property
     def time(self) -> float:

@@ -27,7 +27,8 @@ Publishes, once per simulation step:
   joint_states    JointState shoulder, elbow: q [rad], q' [rad/s], effort = tau_E [N m]
   motor_states    JointState shoulder_m1..elbow_m2: theta [rad], theta' [rad/s],
                   effort = applied tau_M after saturation [N m]
-  joint_stiffness, spring_tension, contact_force (only while contact.enabled),
+  joint_stiffness, spring_tension, contact_force (only while contact.enabled;
+                  F_y the largest at the step's RK4 sub-step ends),
   joint_sim/status: Float64MultiArray, only while subscribed; status fields
                   STATUS_FIELDS: the payload [kg], the end-stop torques [N m],
                   1.0 while the plant is stopped by a fault
@@ -225,7 +226,8 @@ class JointSimNode(PolledInputs, Node):
         for (pub, listeners), values, label, wanted in (
                 (self.pub_stiffness, out.stiffness, 'joints', True),
                 (self.pub_tension, out.tension, 'motors', True),
-                (self.pub_contact, out.contact_force, 'xy', core.sim.plant.contact.enabled),
+                (self.pub_contact, core.contact_force(out), 'xy',
+                 core.sim.plant.contact.enabled),
                 (self.pub_status, core.sim.plant.payload + out.stop_torque
                  + (1.0 if core.fault else 0.0,), ','.join(STATUS_FIELDS), True)):
             if wanted and listeners.count:

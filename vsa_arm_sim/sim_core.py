@@ -155,7 +155,8 @@ class SimCore:
         self.step_rate = float(values['step_rate'])
         self.steps = 0                       # simulated time: see time_ns, never reset
         self.sim = Simulation(self._plant(values, NO_PAYLOAD), 1.0 / self.step_rate,
-                              values['substeps'], self._initial(values), jit=jit)
+                              values['substeps'], self._initial(values), jit=jit,
+                              contact_peak=True)
         self.authority = CommandAuthority(MOTORS, self.command_window)
         self._clear_inputs()
 
@@ -314,6 +315,13 @@ class SimCore:
     def outputs(self):
         """PlantOutputs of ``state``."""
         return self.sim.plant.outputs(self.state)
+
+    def contact_force(self, outputs=None):
+        """(F_x, F_y) [N] to publish: F_y the largest over the last step's RK4 sub-steps
+        and the present state (a ~6 ms impact is not sampled at the step rate);
+        ``outputs``: those of ``state``, if already computed."""
+        fx, fy = (outputs or self.outputs()).contact_force
+        return (fx, fy) if self.fault else (fx, max(fy, self.sim.peak_contact_force))
 
     def _clear_inputs(self):
         self._commands = {}           # motor -> (tau_M [N m], index of the state it answers)

@@ -192,9 +192,8 @@ def draw_collision(fig, results):
         for r in (r for r in results if r.run.inputs['start_angle'] == start):
             t0 = r.metrics.get('contact_time')
             t0 = 0.0 if t0 is None else t0
-            # headless: each 2 ms step's largest sub-step force, drawn over its step
-            style = 'steps-pre' if r.trace.source == 'headless' else 'default'
-            ax.plot(1e3 * (r.trace.t - t0), r.trace.contact_force, lw=1, drawstyle=style,
+            # each 2 ms step's largest force at its sub-step ends, drawn over its step
+            ax.plot(1e3 * (r.trace.t - t0), r.trace.contact_force, lw=1, drawstyle='steps-pre',
                     label=f'K {_k(r)}: peak {r.metrics["peak_contact_force"]:.0f} N, '
                           f'{1e3 * r.metrics["contact_duration"]:.1f} ms')
         ax.set_xlim(-5.0, 20.0)
