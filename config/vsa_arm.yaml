@@ -51,7 +51,7 @@
     inertia_feedforward: true       # feed M(q) q'' + Coriolis of the reference forward
     stiffness_policy: nearest       # nearest | reject (infeasible K requests)
     damping_ratio: 0.7              # joint damping the impedance law aims for
-    motor_bandwidth: 110.0          # rad/s, the motor loops' bandwidth (PID gains below)
+    motor_bandwidth: 98.0           # rad/s, the motor loops' bandwidth (PID gains below)
     load_integral_time: 0.25        # s, integral time of the load estimate (0 = off)
     load_integral_limit: 3.0        # N m, clamp of the load estimate
     min_tension: 3.0                # N each tendon keeps at the commanded equilibrium
@@ -93,10 +93,10 @@
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
     time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
     first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
-    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
-      p: 800.0                      # N m/rad
+    gains:                          # motor loop ~98 rad/s, zeta 1.3 (decoupler motor_bandwidth)
+      p: 600.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
-      d: 13.0                       # N m s/rad on the measured velocity
+      d: 16.0                       # N m s/rad on the measured velocity
       i_clamp_max: 2.0              # N m, integral term bounds
       i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
@@ -104,8 +104,8 @@
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
-      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
+      velocity_feedforward: 16.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~1.9 rad/s
 
 /vsa_arm/shoulder_m2_pid:
   ros__parameters:
@@ -114,10 +114,10 @@
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
     time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
     first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
-    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
-      p: 800.0                      # N m/rad
+    gains:                          # motor loop ~98 rad/s, zeta 1.3 (decoupler motor_bandwidth)
+      p: 600.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
-      d: 13.0                       # N m s/rad on the measured velocity
+      d: 16.0                       # N m s/rad on the measured velocity
       i_clamp_max: 2.0              # N m, integral term bounds
       i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
@@ -125,8 +125,8 @@
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
-      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
+      velocity_feedforward: 16.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~1.9 rad/s
 
 /vsa_arm/elbow_m1_pid:
   ros__parameters:
@@ -135,10 +135,10 @@
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
     time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
     first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
-    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
-      p: 800.0                      # N m/rad
+    gains:                          # motor loop ~98 rad/s, zeta 1.3 (decoupler motor_bandwidth)
+      p: 600.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
-      d: 13.0                       # N m s/rad on the measured velocity
+      d: 16.0                       # N m s/rad on the measured velocity
       i_clamp_max: 2.0              # N m, integral term bounds
       i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
@@ -146,8 +146,8 @@
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
-      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
+      velocity_feedforward: 16.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~1.9 rad/s
 
 /vsa_arm/elbow_m2_pid:
   ros__parameters:
@@ -156,10 +156,10 @@
     motor_setpoint_timeout: 1.0     # s without motor_setpoint -> hold it, theta_dot_d = 0
     time_source: node_clock         # node_clock | motor_states (the plant's stamps: lockstep)
     first_sample_dt: 0.002          # s, dt of the first sample after a (re)start (1 / step_rate)
-    gains:                          # motor loop ~113 rad/s, zeta 0.92 (decoupler motor_bandwidth)
-      p: 800.0                      # N m/rad
+    gains:                          # motor loop ~98 rad/s, zeta 1.3 (decoupler motor_bandwidth)
+      p: 600.0                      # N m/rad
       i: 800.0                      # N m/(rad s), trims model error (feed-forward does the load)
-      d: 13.0                       # N m s/rad on the measured velocity
+      d: 16.0                       # N m s/rad on the measured velocity
       i_clamp_max: 2.0              # N m, integral term bounds
       i_clamp_min: -2.0
       u_clamp_max: 6.0              # N m, = actuator.motor_torque_limit
@@ -167,8 +167,8 @@
       antiwindup_strategy: conditional_integration   # none | back_calculation | conditional_integration
       tracking_time_constant: 0.0   # s, back_calculation only; 0 = sqrt(d/i)
       derivative_filter_tau: 0.002  # s, only when motor_states has no velocity
-      velocity_feedforward: 13.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
-      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~3 rad/s
+      velocity_feedforward: 16.0    # N m s/rad on theta_dot_d (= d: D acts on the velocity error)
+      proportional_error_limit: 0.05  # rad, P-term error clamp: large errors close at ~1.9 rad/s
 
 /vsa_arm/joint_sim:
   ros__parameters:

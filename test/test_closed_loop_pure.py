@@ -14,6 +14,9 @@ Default config, both joints controlled, gravity on (vsa_arm_sim.experiments):
   back to rest at its setpoint (no limit cycle) and both tendons are taut
   again within 1 s of the end of the push; after the long push it returns no
   faster than its reference velocity limit allows (no fling);
+* a 2 N m, 50 ms kick on the light elbow with one or two loop periods of
+  extra actuation delay (a torque computed from one SYNC's states reaches
+  the drives at the next on the rig): at rest afterwards, no motor limit cycle;
 * with the damping switched off the arm rings, which is why it exists.
 """
 
@@ -78,6 +81,29 @@ def test_a_long_push_is_given_way_to_and_the_arm_comes_back_without_a_fling(torq
     # (not the 10-13 rad/s of a wound-up spring) and stops at its setpoint.
     assert np.max(np.abs(r.dq[after, 0])) < 6.0
     assert np.max(np.sign(torque) * (q[0] - r.q[after, 0])) < 0.05
+
+
+@pytest.mark.parametrize('delay_steps', [1, 2])
+@pytest.mark.parametrize('torque', [2.0, -2.0])
+def test_an_elbow_kick_with_actuation_delay_ends_at_rest(delay_steps, torque):
+    from vsa_arm_sim.headless import HeadlessArm
+    q = (-1.0, 0.6)
+    arm = HeadlessArm(command_delay=delay_steps)
+    arm.set_stiffness((4.0, 4.0))
+    arm.set_setpoint(q)
+    arm.run(4.0)
+    arm.external = (0.0, torque)
+    arm.run(0.05)
+    arm.external = (0.0, 0.0)
+    arm.run(4.0)
+    tail = []
+    for _ in range(round(1.0 / arm.dt)):
+        arm.step()
+        tail.append((*arm.q, *arm.dq, *arm._torques[-1]))
+    tail = np.array(tail)
+    assert np.max(np.abs(tail[:, 0:2] - q)) <= 0.01
+    assert np.max(np.abs(tail[:, 2:4])) <= 0.05
+    assert np.max(np.ptp(tail[:, 4:8], axis=0)) < 1.0      # no motor banging between limits
 
 
 def test_without_damping_the_arm_rings():

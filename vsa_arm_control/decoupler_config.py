@@ -43,7 +43,7 @@ CONFIG_SCHEMA = Schema([
           'interval, reported) or reject (the parameter set is refused)', choices=POLICIES),
     Param('damping_ratio', 0.7, 'joint damping ratio the impedance law aims for', low=0.0,
           high=1.5),
-    Param('motor_bandwidth', 110.0, 'bandwidth of the motor position loops the damping '
+    Param('motor_bandwidth', 98.0, 'bandwidth of the motor position loops the damping '
           'injection acts through (bounds the damping of a link mode near it)', 'rad/s',
           low=1.0, high=5000.0),
     Param('load_integral_time', 0.25, 'integral time T_I of the load estimate; 0 = off', 's',
@@ -111,7 +111,7 @@ class DecouplerConfig:
     inertia_feedforward: bool = True
     stiffness_policy: str = 'nearest'
     damping_ratio: float = 0.7
-    motor_bandwidth: float = 110.0         # rad/s
+    motor_bandwidth: float = 98.0          # rad/s
     load_integral_time: float = 0.25       # s, 0 = off
     load_integral_limit: float = 3.0       # N m
     min_tension: float = 3.0               # N

@@ -71,9 +71,9 @@ class Gains:
     term alone saturates the output.
     """
 
-    p: float = 800.0                 # N m/rad
+    p: float = 600.0                 # N m/rad
     i: float = 800.0                 # N m/(rad s)
-    d: float = 13.0                  # N m s/rad, on the measured velocity
+    d: float = 16.0                  # N m s/rad, on the measured velocity
     i_clamp_max: float = 2.0         # N m, upper bound of the integral term
     i_clamp_min: float = -2.0        # N m, lower bound of the integral term
     u_clamp_max: float = 6.0         # N m, output (motor torque) upper limit
@@ -81,7 +81,7 @@ class Gains:
     antiwindup_strategy: str = 'conditional_integration'
     tracking_time_constant: float = 0.0   # s, back_calculation T_t; 0 = automatic
     derivative_filter_tau: float = 0.002  # s, filter on the differenced position
-    velocity_feedforward: float = 13.0    # N m s/rad, k_v on theta_dot_d (= d)
+    velocity_feedforward: float = 16.0    # N m s/rad, k_v on theta_dot_d (= d)
     proportional_error_limit: float = 0.05  # rad, end of the linear P range; 0 = none
     braking_deceleration: float = 40.0    # rad/s^2, a of the closing speed beyond it
 
