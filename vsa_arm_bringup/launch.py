@@ -5,6 +5,10 @@
     vsa_arm_launch --single-process     # all nodes in one process, one executor
     vsa_arm_launch --lockstep           # on the simulator's clock, as fast as it goes
     vsa_arm_launch --params-file my.yaml --quiet
+    vsa_arm_launch --hardware           # the rig's drives through hardware_bridge
+    vsa_arm_launch --hardware --simulated-drives   # ... simulated by drive_sim
+
+``--hardware`` and its options: vsa_arm_bringup.launch_hardware.
 
 ``launch``/``launch_ros`` are not on PyPI, so this is plain Python.
 
@@ -73,6 +77,7 @@ from vsa_arm_control.ros_common import EXECUTOR_ENV, PolledInputs, make_executor
 
 from .client import ArmClient, ArmError
 from .environment import DOMAIN_ID, default_discovery_range, domain_id
+from . import launch_hardware as hardware
 from .monitor import DiagnosticsListener, loop_text
 from .suite import LAUNCHER_NODE, LAYOUTS, build_in_process, lockstep, plant_nodes, \
     process_groups, suite
@@ -181,10 +186,11 @@ def claim_suite(namespace):
     return claim
 
 
-def running_suite_nodes(client, timeout=CONFLICT_WAIT):
+def running_suite_nodes(client, timeout=CONFLICT_WAIT, specs=()):
     """Nodes of a suite already running in the client's namespace, seen within
     ``timeout`` s (our own launcher node left out, a second one kept)."""
-    wanted = {client.resolve_node(n) for n in [LAUNCHER_NODE, *(s.name for s in suite())]}
+    wanted = {client.resolve_node(n) for n in [LAUNCHER_NODE, *(s.name for s in suite()),
+                                               *(s.name for s in specs)]}
     return client.spin_until(lambda: [n for n in client.node_names() if n in wanted],
                              timeout) or []
 
@@ -195,6 +201,14 @@ def refusal(namespace, seen):
     return (f'a vsa_arm suite already runs in namespace {namespace} on '
             f'{DOMAIN_ID}={domain_id()} ({what}). Stop it, or start this one on another '
             f'domain (--domain-id N or {DOMAIN_ID}=N) or namespace (--namespace /other)')
+
+
+def hardware_text(args, specs):
+    """', hardware (simulated drives), position mode' for the start line."""
+    if not args.hardware:
+        return ''
+    mode = next(s.parameters['command_mode'] for s in specs if s.name == 'hardware_bridge')
+    return f', hardware{" (simulated drives)" if args.simulated_drives else ""}, {mode} mode'
 
 
 def parse_args(argv=None):
@@ -243,7 +257,12 @@ def parse_args(argv=None):
     parser.add_argument('--record', metavar='DIR',
                         help="record the suite's topics into the rosbag2 directory DIR "
                              '(vsa_arm_bringup.recording; closed on Ctrl-C/SIGTERM)')
-    return parser.parse_args(argv)
+    hardware.add_arguments(parser)
+    args = parser.parse_args(argv)
+    problem = hardware.check_arguments(args)
+    if problem:
+        parser.error(problem)
+    return args
 
 
 def main(argv=None):
@@ -260,16 +279,21 @@ def main(argv=None):
         report(refusal(namespace, []))
         return 1
 
-    specs = lockstep(suite()) if args.lockstep else suite()
     layout = args.layout or ('single' if args.lockstep else 'two')
+    params_files = [params_file]
+    if args.hardware:
+        specs, hardware_file = hardware.hardware_specs(args, layout, domain_id())
+        params_files.append(hardware_file)
+    else:
+        specs = lockstep(suite()) if args.lockstep else suite()
     context = rclpy.context.Context()
     executor = None
     nodes = []
     running = None
     recorder = None
     code = 0
-    watch = SuiteWatch([s.name for s in plant_nodes()], args.stall_timeout,
-                       2 * args.stall_timeout)
+    watch = SuiteWatch([s.name for s in plant_nodes()] + ['hardware_bridge'],
+                       args.stall_timeout, 2 * args.stall_timeout)
 
     def supervise():
         failed = running.poll() if running is not None else None
@@ -283,8 +307,8 @@ def main(argv=None):
         signal.signal(signal.SIGTERM, _on_signal)
         if layout == 'single' and args.realtime is not None:
             _realtime_self(args.realtime)     # before ROS: its threads inherit the policy
-        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=['--ros-args', *(a for f in params_files for a in ('--params-file', f))],
+                   context=context, signal_handler_options=SignalHandlerOptions.NO)
         discovery_started = time.monotonic()
         executor = make_executor(context)
         nodes.append(MonitorNode(context, namespace))
@@ -294,12 +318,12 @@ def main(argv=None):
             for spec in specs:                # imports while discovery runs
                 importlib.import_module(spec.module)
         else:                                 # processes import, held until the check passes
-            running = ProcessSuite(process_groups(layout, specs), namespace, params_file,
+            running = ProcessSuite(process_groups(layout, specs), namespace, params_files,
                                    args.on_exit, args.max_restarts, args.stop_timeout,
                                    args.realtime)
             running.start(hold=True)
         left = args.discovery_wait - (time.monotonic() - discovery_started)
-        seen = running_suite_nodes(client, max(left, 0.0))
+        seen = running_suite_nodes(client, max(left, 0.0), specs)
         if seen:
             report(refusal(namespace, seen))
             return 1
@@ -307,20 +331,21 @@ def main(argv=None):
             from .recording import BagRecorder
             recorder = BagRecorder(nodes[0], args.record)
             report(f'recording into {args.record}')
+        client.on_spin = supervise
         if layout == 'single':
             running = InProcessSuite(build_in_process(context, namespace, specs))
             for node in running.nodes:
                 executor.add_node(node)
             nodes += running.nodes
         else:
-            running.release()
-        client.on_spin = supervise
+            hardware.release_in_order(running, client)
         DiagnosticsListener(nodes[0], watch, namespace)
-        mode = {'single': 'one process', 'two': 'processes control + plant',
-                'per-node': f'{len(specs)} processes'}[layout]
+        mode = {'single': 'one process', 'per-node': f'{len(specs)} processes'}.get(layout) \
+            or 'processes ' + ' + '.join(running.groups)
         print(f'[vsa_arm_launch] {len(specs)} nodes in {namespace} ({mode}'
-              f'{", lockstep" if args.lockstep else ""}), {DOMAIN_ID}={domain_id()}, '
-              f'params {params_file}; q [rad], K [N m/rad]; Ctrl-C stops', file=sys.stderr)
+              f'{", lockstep" if args.lockstep else ""}{hardware_text(args, specs)}), '
+              f'{DOMAIN_ID}={domain_id()}, params {" + ".join(params_files)}; q [rad], '
+              f'K [N m/rad]; Ctrl-C stops', file=sys.stderr)
         dashboard = Dashboard(client, watch, demo=args.demo, quiet=args.quiet)
         end = time.monotonic() + args.duration if args.duration > 0 else math.inf
         while time.monotonic() < end:
@@ -329,6 +354,9 @@ def main(argv=None):
             dashboard.tick()
     except SuiteFailed as failed:
         code = failed.args[0]
+    except hardware.HardwareLaunchError as failed:
+        report(f'{failed}; stopping the suite')
+        code = 1
     except Stop as stop:
         report(f'{stop}: stopping')
     finally:
@@ -342,7 +370,7 @@ def main(argv=None):
                 running.stop()
         if executor is not None:
             executor.shutdown()
-        for node in nodes:
+        for node in reversed(nodes):      # the bridge before drive_sim (its quick stop)
             node.destroy_node()
         rclpy.try_shutdown(context=context)
         if sys.stdout.isatty():

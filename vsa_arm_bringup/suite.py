@@ -5,8 +5,13 @@ together in one OS process:
 
 * ``two`` (the launcher's default): ``control`` (decoupler and the four
   motor_pid nodes on one executor) and ``plant`` (``plant_nodes()``, the
-  simulated arm). A PID still is one node per motor; only the process is
-  shared, so the loop's messages between them stay in-process.
+  simulated arm, or the hardware_bridge). A PID still is one node per motor;
+  only the process is shared, so the loop's messages between them stay
+  in-process. With simulated drives (``vsa_arm_launch --hardware
+  --simulated-drives``) drive_sim is a third process, ``drives``, started
+  before the bridge's (the bridge finds the drives booted when it configures)
+  and stopped after it (the bridge's quick stop on shutdown has drives to
+  answer it).
 * ``single``: everything in one process (fastest to start; lockstep's default).
 * ``per-node``: one process per node (each one isolated, the most CPU).
 
@@ -30,6 +35,8 @@ from vsa_arm_control.model import MOTORS
 
 LAUNCHER_NODE = 'vsa_arm_launch'   # the launcher's own node (status line, demo)
 LAYOUTS = ('two', 'single', 'per-node')
+PLANT_NODES = ('joint_sim', 'hardware_bridge')   # what closes the loop: started last
+DRIVE_NODES = ('drive_sim',)                     # what the bridge talks to: before it
 SIM_TIME = {'use_sim_time': True}
 
 
@@ -84,7 +91,8 @@ def control_nodes():
 
 
 def plant_nodes():
-    """What closes the loop: the simulated arm (the hardware bridge will go here)."""
+    """What closes the loop in simulation: the simulated arm (on hardware it is the
+    hardware_bridge: vsa_arm_hw.launch_specs.hardware_suite)."""
     return [NodeSpec('joint_sim', 'vsa_arm_sim.joint_sim_node', 'JointSimNode',
                      lockstep={'lockstep': True, 'publish_clock': True})]
 
@@ -93,18 +101,24 @@ def suite():
     return control_nodes() + plant_nodes()
 
 
+def start_rank(spec):
+    """0 for a controller, 1 for simulated drives, 2 for the plant (the start order)."""
+    return 2 if spec.name in PLANT_NODES else 1 if spec.name in DRIVE_NODES else 0
+
+
 def process_groups(layout='two', specs=None):
     """{process name: [NodeSpec]} for a layout (LAYOUTS), in start order: the plant last,
-    so that no controller sees a state before all of them run (and stop order: first)."""
+    so that no controller sees a state before all of them run, simulated drives before
+    the bridge (see the module docstring)."""
     specs = list(specs or suite())
-    plant = {s.name for s in plant_nodes()}
     if layout == 'single':
         return {'suite': specs}
     if layout == 'per-node':
-        return {s.name: [s] for s in sorted(specs, key=lambda s: s.name in plant)}
+        return {s.name: [s] for s in sorted(specs, key=start_rank)}
     if layout == 'two':
-        return {'control': [s for s in specs if s.name not in plant],
-                'plant': [s for s in specs if s.name in plant]}
+        groups = {name: [s for s in specs if start_rank(s) == rank]
+                  for rank, name in enumerate(('control', 'drives', 'plant'))}
+        return {name: group for name, group in groups.items() if group or name != 'drives'}
     raise ValueError(f'layout must be one of {", ".join(LAYOUTS)}, got {layout!r}')
 
 

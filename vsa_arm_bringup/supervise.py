@@ -15,7 +15,9 @@ Order: processes start in the groups' order with the plant last (no PID sees
 a state before every controller runs). They stop together: every process
 gets SIGINT at once, so all stop spinning within milliseconds of each other
 and none lives on long enough to find its inputs stale (a PID after 0.1 s
-without motor_states, the plant after motor_command_timeout).
+without motor_states, the plant after motor_command_timeout). Simulated drives
+(drive_sim) stop only after the others have exited, so the bridge's quick stop
+on shutdown is answered by drives that still run.
 
 Real time (``realtime_priority``): every node process runs under SCHED_FIFO
 at that priority, set before ROS starts in it so that all its threads
@@ -29,7 +31,7 @@ import subprocess
 import sys
 import time
 
-from .suite import group_command, overrides_file
+from .suite import DRIVE_NODES, group_command, overrides_file
 
 
 def report(message):
@@ -85,16 +87,18 @@ def stop_processes(procs, grace=5.0):
 
 
 class ProcessSuite:
-    """One OS process per group of nodes ({process name: [NodeSpec]}), supervised."""
+    """One OS process per group of nodes ({process name: [NodeSpec]}), supervised;
+    ``params_files``: one path or a list (later ones win)."""
 
-    def __init__(self, groups, namespace, params_file, on_exit='stop', max_restarts=3,
+    def __init__(self, groups, namespace, params_files, on_exit='stop', max_restarts=3,
                  stop_timeout=5.0, realtime_priority=None):
         self.groups = {name: list(specs) for name, specs in groups.items()}
         self.process_of = {s.name: name for name, specs in self.groups.items() for s in specs}
         self.namespace = namespace
         self.overrides = overrides_file({s.name: s.parameters for specs in self.groups.values()
                                          for s in specs}, namespace)
-        self.params_files = [params_file, self.overrides]
+        files = [params_files] if isinstance(params_files, str) else list(params_files)
+        self.params_files = [*files, self.overrides]
         self.on_exit = on_exit
         self.max_restarts = max_restarts
         self.stop_timeout = stop_timeout
@@ -171,9 +175,13 @@ class ProcessSuite:
         return f'{node} (process {name}: {", ".join(members)})'
 
     def stop(self):
-        """Stop every process at once (see stop_processes); remove the overrides file."""
+        """Stop every process at once (see stop_processes), simulated drives after the
+        rest; remove the overrides file."""
         self.release(cancel=True)
-        stop_processes(self.procs.values(), self.stop_timeout)
+        drives = {name for name, specs in self.groups.items()
+                  if all(s.name in DRIVE_NODES for s in specs)}
+        stop_processes([p for n, p in self.procs.items() if n not in drives], self.stop_timeout)
+        stop_processes([p for n, p in self.procs.items() if n in drives], self.stop_timeout)
         os.unlink(self.overrides)
 
 

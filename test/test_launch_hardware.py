@@ -1,0 +1,125 @@
+"""``vsa_arm_launch --hardware --simulated-drives``: the whole hardware path on this machine.
+
+Pins:
+- the launched suite (decoupler, estimator, drive_sim and hardware_bridge as
+  processes on a udp_multicast bus, position mode) comes up with the bridge
+  active by itself; a joint setpoint through ArmClient moves the arm there,
+  both as the bridge measures it (joint_states) and as drive_sim simulates it
+  (drive_sim/joint_states); SIGTERM stops it with exit 0, the bridge's quick
+  stop confirmed by every drive (drive_sim stops after the bridge);
+- the same in effort mode in one process (the PIDs run, a virtual bus);
+- process layout: simulated drives start before the bridge and stop after it;
+- options that need --hardware, or do not fit it, are refused; --bridge-param
+  values reach the bridge over everything else.
+"""
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+
+import pytest
+from sensor_msgs.msg import JointState
+
+from hw_suite import CI_TIMING
+from vsa_arm_bringup.client import ArmClient
+from vsa_arm_bringup.launch import parse_args
+from vsa_arm_bringup.suite import process_groups
+from vsa_arm_bringup.testing import reserved_domain
+from vsa_arm_hw.launch_specs import hardware_suite
+
+WAIT = 60.0    # s, bounds a failure only
+# The bridge's watchdogs stretched for a loaded shared machine (test/hw_suite.py): the
+# launcher's own tolerant 100 ms / 250 ms trip when this process or another starves it.
+CI_OPTIONS = [a for k, v in CI_TIMING.items() for a in ('--bridge-param', f'{k}:={v}')]
+
+
+def launch_and_move(*options, target=None):
+    """Launch with ``options``, move to ``target``, SIGTERM; (exit code, log, q of the
+    bridge, q simulated)."""
+    target = target or {'shoulder': 0.4, 'elbow': -0.3}
+    with contextlib.ExitStack() as stack:
+        domain_id = stack.enter_context(reserved_domain())
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+        log = stack.enter_context(tempfile.TemporaryFile('w+'))
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', '--hardware',
+             '--simulated-drives', '--discovery-wait', '0', *CI_OPTIONS, *options],
+            env=env, stdout=subprocess.DEVNULL, stderr=log, text=True)
+        try:
+            arm = stack.enter_context(ArmClient(domain_id=domain_id, timeout=WAIT))
+            arm.stream('drive_sim/joint_states', JointState)
+            arm.wait_until_ready()
+            arm.send_setpoint(target)
+            reached = arm.wait_until_at(target, tol=0.01, timeout=30.0)
+            q_bridge = arm.positions()
+            truth = arm.spin_until(lambda: arm.latest('drive_sim/joint_states', JointState))
+            q_sim = dict(zip(truth.name, truth.position)) if truth else None
+            proc.send_signal(signal.SIGTERM)
+            code = proc.wait(timeout=WAIT)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        log.seek(0)
+        text = log.read()
+    assert reached, (q_bridge, text[-3000:])
+    return code, text, q_bridge, q_sim
+
+
+def test_hardware_launch_on_simulated_drives_moves_the_arm_and_stops_cleanly():
+    target = {'shoulder': 0.4, 'elbow': -0.3}
+    code, log, _q, q_sim = launch_and_move(target=target)
+    assert code == 0, log[-3000:]
+    assert 'processes control + drives + plant, hardware (simulated drives), position ' \
+        'mode' in log
+    assert q_sim == pytest.approx(target, abs=0.02)
+    assert 'drives quick-stopped, bus closed' in log, log[-3000:]
+    assert 'NOT confirmed' not in log
+
+
+def test_hardware_launch_in_one_process_in_effort_mode():
+    target = {'shoulder': -0.3, 'elbow': 0.5}
+    code, log, _q, q_sim = launch_and_move('--single-process', '--command-mode', 'effort',
+                                           target=target)
+    assert code == 0, log[-3000:]
+    assert '(one process, hardware (simulated drives), effort mode)' in log
+    assert q_sim == pytest.approx(target, abs=0.02)
+    assert 'drives quick-stopped, bus closed' in log, log[-3000:]
+
+
+def test_simulated_drives_start_before_the_bridge_in_every_layout():
+    specs = hardware_suite(simulated_drives=True, command_mode='effort')
+    two = process_groups('two', specs)
+    assert list(two) == ['control', 'drives', 'plant']
+    assert [s.name for s in two['drives']] == ['drive_sim']
+    assert [s.name for s in two['plant']] == ['hardware_bridge']
+    order = [g[0].name for g in process_groups('per-node', specs).values()]
+    assert order.index('drive_sim') == len(order) - 2 and order[-1] == 'hardware_bridge'
+    real = process_groups('two', hardware_suite(simulated_drives=False))
+    assert list(real) == ['control', 'plant']
+
+
+@pytest.mark.parametrize('argv', [['--simulated-drives'], ['--command-mode', 'effort'],
+                                  ['--hardware', '--lockstep'],
+                                  ['--hardware', '--simulated-drives', '--can-channel', 'can1']])
+def test_hardware_options_that_do_not_fit_are_refused(argv, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        parse_args(argv)
+    assert exit_.value.code == 2
+    assert 'vsa_arm_launch: error:' in capsys.readouterr().err
+
+
+def test_bridge_params_override_the_launchers_choices():
+    from vsa_arm_bringup.launch_hardware import hardware_specs
+    args = parse_args(['--hardware', '--simulated-drives', '--bridge-param',
+                       'watchdog.max_missed_cycles:=700', '--bridge-param', 'rate:=250.0'])
+    specs, path = hardware_specs(args, 'two', 3)
+    bridge = next(s for s in specs if s.name == 'hardware_bridge').parameters
+    assert bridge['watchdog.max_missed_cycles'] == 700 and bridge['rate'] == 250.0
+    assert bridge['autostart'] == 'activate' and bridge['bus.interface'] == 'udp_multicast'
+    assert path.endswith('hardware.yaml')
+    with pytest.raises(SystemExit):
+        parse_args(['--hardware', '--bridge-param', 'rate=250'])
