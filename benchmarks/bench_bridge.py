@@ -13,7 +13,9 @@ Registered in run.py as ``bridge_udp_500hz`` (and ``bridge_echo_yardstick``):
   for the bridge) -> the bridge's first quick-stop RPDO; the bridge stopped ->
   the drives' first heartbeat-loss EMCY (0x8130);
 * the yardstick, the same run: a bare python-can master (4 frames + SYNC per
-  cycle at 500 Hz, reading the replies) and a bare echo (4 replies per SYNC).
+  cycle at 500 Hz, reading the replies) and a bare echo (4 replies per SYNC),
+  on python-can's own udp_multicast bus (the bridge's skips its own frames);
+  CPU also per SYNC cycle sent, which a slowed loop does not flatter.
 
     python benchmarks/run.py --only bridge_udp_500hz --only bridge_echo_yardstick
     python benchmarks/bench_bridge.py echo PORT | master PORT RATE SECONDS  (helpers)
@@ -81,7 +83,9 @@ def cycle_figures(frames):
             complete += 1
             latency.append((last - t0) * 1e6)
     n = max(len(syncs) - 1, 1)
+    span = syncs[-1] - syncs[0] if len(syncs) > 1 else 0.0
     return {'cycles': len(syncs) - 1, 'complete_fraction': complete / n,
+            'sync_rate_hz': (len(syncs) - 1) / span if span > 0 else 0.0,
             'sync_to_replies_p50_us': percentile(latency, 50),
             'sync_to_replies_p99_us': percentile(latency, 99),
             'sync_period_p99_error_us': percentile(
@@ -125,17 +129,25 @@ def bridge_udp(ctx, rate=500):
             os.unlink(f)
     cpu = usage['hardware_bridge']['cpu_core']
     figures['cpu_bridge_core'] = cpu
+    figures['cpu_bridge_us_per_cycle'] = _per_cycle(cpu, figures)
     figures['table'] = [
         ('cycles with every reply', f'{100 * figures["complete_fraction"]:.2f} % of '
-                                    f'{figures["cycles"]}'),
+                                    f'{figures["cycles"]} ({figures["sync_rate_hz"]:.0f} Hz)'),
         ('SYNC -> all replies p50/p99', f'{figures["sync_to_replies_p50_us"]:.0f} / '
                                         f'{figures["sync_to_replies_p99_us"]:.0f} us'),
         ('SYNC period error p99', f'{figures["sync_period_p99_error_us"]:.0f} us'),
-        ('CPU bridge / drive_sim', f'{cpu:.3f} / {usage["drive_sim"]["cpu_core"]:.3f} core'),
+        ('CPU bridge / drive_sim', f'{cpu:.3f} / {usage["drive_sim"]["cpu_core"]:.3f} core, '
+                                   f'bridge {figures["cpu_bridge_us_per_cycle"]:.0f} us/cycle'),
         ('bus silence -> bridge quick stop', _ms(figures.get('bridge_reaction_ms'))),
         ('bridge silent -> drives EMCY 0x8130', _ms(figures.get('drive_reaction_ms'))),
     ]
     return figures
+
+
+def _per_cycle(cpu_core, figures):
+    """CPU [us] per SYNC cycle sent (a slowed loop costs less per second, not per cycle)."""
+    rate = figures['sync_rate_hz']
+    return cpu_core / rate * 1e6 if rate else float('nan')
 
 
 def _ms(v):
@@ -219,22 +231,34 @@ def echo_yardstick(ctx, rate=500):
     finally:
         listener.close()
     figures['processes'] = usage
+    figures['cpu_master_core'] = usage['master']['cpu_core']
+    figures['cpu_master_us_per_cycle'] = _per_cycle(usage['master']['cpu_core'], figures)
     figures['table'] = [
         ('cycles with every reply', f'{100 * figures["complete_fraction"]:.2f} % of '
-                                    f'{figures["cycles"]}'),
+                                    f'{figures["cycles"]} ({figures["sync_rate_hz"]:.0f} Hz)'),
         ('SYNC -> all replies p50/p99', f'{figures["sync_to_replies_p50_us"]:.0f} / '
                                         f'{figures["sync_to_replies_p99_us"]:.0f} us'),
+        ('SYNC period error p99', f'{figures["sync_period_p99_error_us"]:.0f} us'),
         ('CPU bare master / echo', f'{usage["master"]["cpu_core"]:.3f} / '
-                                   f'{usage["echo"]["cpu_core"]:.3f} core')]
+                                   f'{usage["echo"]["cpu_core"]:.3f} core, master '
+                                   f'{figures["cpu_master_us_per_cycle"]:.0f} us/cycle')]
     return figures
 
 
 # --- helper processes ----------------------------------------------------------------------
 
+def bare_bus(port):
+    """python-can's own udp_multicast bus (with the bridge's 8 MB socket buffers)."""
+    import can
+    from vsa_arm_hw.bus import _enlarge_buffers
+    bus = can.Bus(interface='udp_multicast', channel=GROUP, port=port)
+    _enlarge_buffers(bus._multicast._socket)
+    return bus
+
+
 def _echo(port):
     import can
-    from vsa_arm_hw.bus import open_bus
-    bus = open_bus('udp_multicast', GROUP, port=port)
+    bus = bare_bus(port)
     replies = [can.Message(arbitration_id=c, data=bytes(8), is_extended_id=False) for c in TPDO1]
     signal.signal(signal.SIGINT, lambda *a: sys.exit(0))
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
@@ -247,10 +271,9 @@ def _echo(port):
 
 def _master(port, rate, seconds):
     import can
-    from vsa_arm_hw.bus import open_bus
     if sys.getswitchinterval() > 0.001:
         sys.setswitchinterval(0.0005)
-    bus = open_bus('udp_multicast', GROUP, port=port)
+    bus = bare_bus(port)
     period = 1.0 / rate
     frames = [can.Message(arbitration_id=c, data=bytes(8), is_extended_id=False) for c in RPDO1]
     sync = can.Message(arbitration_id=SYNC, data=b'', is_extended_id=False)

@@ -83,6 +83,12 @@ PAIRS = [
     ('motor_pid latency p50', 'latency_pid', 'node_p50_us', 'latency_pid', 'relay_p50_us'),
     ('decoupler latency p50', 'latency_decoupler', 'node_p50_us', 'latency_decoupler',
      'relay_p50_us'),
+    ('bridge, cycles with every reply', 'bridge_udp_500hz', 'complete_fraction',
+     'bridge_echo_yardstick', 'complete_fraction'),
+    ('bridge, SYNC -> all replies p99', 'bridge_udp_500hz', 'sync_to_replies_p99_us',
+     'bridge_echo_yardstick', 'sync_to_replies_p99_us'),
+    ('bridge, CPU per cycle (vs a bare python-can master)', 'bridge_udp_500hz',
+     'cpu_bridge_us_per_cycle', 'bridge_echo_yardstick', 'cpu_master_us_per_cycle'),
 ]
 
 # (target, benchmark, key, 'ratio' to the PAIRS yardstick or 'value', test)

@@ -52,6 +52,8 @@ def launch_and_move(*options, target=None):
             arm = stack.enter_context(ArmClient(domain_id=domain_id, timeout=WAIT))
             arm.stream('drive_sim/joint_states', JointState)
             arm.wait_until_ready()
+            # the decoupler runs on the bridge's states (a setpoint before them is ignored)
+            assert arm.spin_until(arm.decoupler_status), 'no decoupler/status'
             arm.send_setpoint(target)
             reached = arm.wait_until_at(target, tol=0.01, timeout=30.0)
             q_bridge = arm.positions()

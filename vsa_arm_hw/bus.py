@@ -6,12 +6,15 @@ inside one process (tests), ``udp_multicast`` between processes on one
 machine (channel = a multicast group, ``port`` its UDP port; needs msgpack).
 """
 
+import struct
 import sys
 import threading
 import time
 import traceback
 
 import can
+from can.interfaces.udp_multicast import UdpMulticastBus
+from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 from can.interfaces.virtual import VirtualBus
 import canopen
 
@@ -36,32 +39,80 @@ class CopyingVirtualBus(VirtualBus):
                 is_rx=bus_queue is not self.queue, check=False), block=True, timeout=timeout)
 
 
+class OwnFramesSkippedUdpBus(UdpMulticastBus):
+    """python-can's udp_multicast bus, sending from a socket of its own, so that the
+    datagrams it sent itself (multicast loop-back gives every process on the group
+    each one) are recognised by their source port and skipped before they are
+    unpacked into Messages: on a CANopen master or drive about half of what arrives.
+    A real CAN controller does not hand its own frames back either."""
+
+    def __init__(self, channel, port=43113, **kwargs):
+        super().__init__(channel, port=port, **kwargs)
+        import socket
+        receiver = self._multicast
+        family = socket.AF_INET if receiver.ip_version == 4 else socket.AF_INET6
+        self._tx = socket.socket(family, socket.SOCK_DGRAM)
+        if receiver.ip_version == 4:
+            self._tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL,
+                                struct.pack('@I', receiver.hop_limit))
+        else:
+            self._tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS,
+                                struct.pack('@I', receiver.hop_limit))
+        self._tx.bind(('0.0.0.0', 0) if family == socket.AF_INET else ('::', 0))
+        self._tx_port = self._tx.getsockname()[1]
+        self._tx_timeout = None
+        self._destination = (receiver.group, receiver.port)
+        _enlarge_buffers(receiver._socket)
+        _enlarge_buffers(self._tx)
+
+    def _recv_internal(self, timeout):
+        result = self._multicast.recv(timeout)
+        if not result:
+            return None, False
+        data, sender, timestamp = result
+        if sender[1] == self._tx_port:
+            return None, False          # our own: BusABC.recv goes on with the time left
+        try:
+            return unpack_message(data, replace={'timestamp': timestamp}, check=True), False
+        except Exception as exc:  # noqa: BLE001 - as python-can reports it
+            raise can.CanOperationError('could not unpack received message') from exc
+
+    def send(self, msg, timeout=None):
+        if timeout != self._tx_timeout:
+            self._tx_timeout = timeout
+            self._tx.settimeout(timeout)
+        data = pack_message(msg)
+        try:
+            if self._tx.sendto(data, self._destination) < len(data):
+                raise TimeoutError()
+        except TimeoutError:
+            raise can.CanTimeoutError() from None
+        except OSError as exc:
+            raise can.CanOperationError('failed to send via socket') from exc
+
+    def shutdown(self):
+        super().shutdown()
+        self._tx.close()
+
+
 def open_bus(interface: str, channel: str, bitrate: int = 1_000_000, port: int = 0,
              **kwargs) -> can.BusABC:
     """A python-can bus for these settings (port: udp_multicast only, 0 = default)."""
     if interface == 'virtual':
         return CopyingVirtualBus(channel=channel, **kwargs)
+    if interface == 'udp_multicast':
+        return OwnFramesSkippedUdpBus(channel, **({'port': port} if port else {}), **kwargs)
     options = dict(interface=interface, channel=channel, **kwargs)
-    if interface == 'udp_multicast':
-        if port:
-            options['port'] = port
-    elif interface not in ('virtual', 'socketcan'):
+    if interface != 'socketcan':
         options['bitrate'] = bitrate
-    bus = can.Bus(**options)
-    if interface == 'udp_multicast':
-        _enlarge_socket_buffers(bus)
-    return bus
+    return can.Bus(**options)
 
 
-def _enlarge_socket_buffers(bus, size=8 << 20):
-    """Give a udp_multicast bus 8 MB socket buffers (python-can keeps the kernel's
-    default ~200 kB): every process on the group receives every frame, and one not
-    scheduled for 50 ms would otherwise fill the buffers and block every sender.
-    Best effort: the socket is python-can's internal attribute."""
+def _enlarge_buffers(sock, size=8 << 20):
+    """8 MB socket buffers for udp_multicast (python-can keeps the kernel's default
+    ~200 kB): every process on the group receives every frame, and one not
+    scheduled for 50 ms would otherwise fill the buffers and block every sender."""
     import socket
-    sock = getattr(getattr(bus, '_multicast', None), '_socket', None)
-    if sock is None:
-        return
     for force, plain in ((getattr(socket, 'SO_RCVBUFFORCE', None), socket.SO_RCVBUF),
                          (getattr(socket, 'SO_SNDBUFFORCE', None), socket.SO_SNDBUF)):
         for option in (force, plain):

@@ -19,6 +19,8 @@ in ``rejections`` with a throttled warning naming the topic and field; a graph c
 about an unexpected writer of the command topic.
 """
 
+import queue
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -70,6 +72,10 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
         self.create_service(Trigger, '~/recover', self._on_recover)
         self.create_timer(1.0, self._publish_diagnostics)
         self._last_diag = 0.0
+        self._events = queue.SimpleQueue()     # bus events, logged off the bus threads
+        self._event_thread = threading.Thread(target=self._log_events, daemon=True,
+                                              name='bridge_events')
+        self._event_thread.start()
         self._autostart = self.create_timer(0.01, self._on_autostart)
 
     # --- lifecycle ----------------------------------------------------------------
@@ -118,6 +124,8 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
 
     def destroy_node(self):
         self._release()         # SIGINT / SIGTERM end here (spin_nodes): drives quick-stopped
+        self._events.put(None)
+        self._event_thread.join(1.0)
         return super().destroy_node()
 
     def _on_autostart(self):
@@ -187,15 +195,22 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
                 pub.publish(float_array(values, label))
 
     def _on_event(self, level, text):
-        logger = self.get_logger()     # one call site per severity (rclpy requires it)
-        if level == 'error':
-            logger.error(text)
-        elif level == 'warn':
-            logger.warning(text)
-        else:
-            logger.info(text)
-        if level != 'info' and time.monotonic() - self._last_diag > 0.1:
-            self._publish_diagnostics()
+        """From the bus threads: queued, since an rclpy log call costs ~0.1-1 ms (it looks
+        up its caller's source) and the bus threads have a 2 ms cycle to keep."""
+        self._events.put((level, text))
+
+    def _log_events(self):
+        logger = self.get_logger()
+        while (event := self._events.get()) is not None:
+            level, text = event
+            if level == 'error':       # one call site per severity (rclpy requires it)
+                logger.error(text)
+            elif level == 'warn':
+                logger.warning(text)
+            else:
+                logger.info(text)
+            if level != 'info' and time.monotonic() - self._last_diag > 0.1:
+                self._publish_diagnostics()
 
     def _publish_diagnostics(self):
         self._last_diag = time.monotonic()

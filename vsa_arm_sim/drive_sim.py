@@ -4,9 +4,10 @@ The physics is the one joint_sim runs (vsa_arm_sim.plant.ArmPlant stepped by
 vsa_arm_sim.integrator.Simulation): each control period (``control_period``,
 1 ms) every drive's DriveModel turns the measured motor state into a torque
 and the plant advances with those torques held. The plant runs on a grid
-aligned with wall time: a SYNC advances it up to the SYNC's arrival, then
-each drive sends its TPDOs sampled there and applies the RPDO data it latched
-(so a reply leaves within the time of one plant update after the SYNC). Without
+aligned with wall time: at a SYNC each drive sends its TPDOs sampled there
+and applies the RPDO data it latched, then the plant steps on to where the
+next SYNC is due (timing ``sync``, see DriveSimConfig: a reply leaves at once,
+as a real drive's sync TPDO does). Without
 SYNCs (bus silence, a dead master) a housekeeping thread keeps the physics
 running, 5 ms behind wall time, and checks the heartbeat consumers; it also
 produces each drive's heartbeat.
@@ -125,6 +126,7 @@ class DriveSimulator:
         self.stale_syncs = 0
         self._t0 = 0.0
         self._last_sync = self._last_tick = None
+        self._due = 0.0              # timing sync: the plant time the SYNCs so far ask for
         self._stop = threading.Event()
         self._thread = None
         self._update_inputs()
@@ -244,13 +246,18 @@ class DriveSimulator:
             return                     # never sees it late, so it is as good as lost
         # timing sync: the plant advances by the interval between the SYNCs' stamps
         # (when they were sent: what the bridge's dt is), not between their handling
-        # here, which this process's scheduling would add to every sample
+        # here, which this process's scheduling would add to every sample. It has
+        # mostly advanced already: after each reply it steps ahead one nominal period
+        # on the targets just latched (what it would do at the next SYNC), so that a
+        # reply leaves at once, as a real drive's TPDO sampled at SYNC does.
         stamp = timestamp if timestamp else now
         if self.config.timing == 'wall' or self._last_sync is None:
             self._advance(now)
+            self._due = self.physics_time
         else:
-            gap = stamp - self._last_sync_stamp
-            self._advance(self.physics_time + min(max(gap, 0.0), 2.0 * nominal))
+            gap = min(max(stamp - self._last_sync_stamp, 0.0), 2.0 * nominal)
+            self._due = max(self._due, self.physics_time - nominal) + gap
+            self._advance(self._due)               # a late SYNC: the rest of its interval
         self._last_sync, self._last_sync_stamp = now, stamp
         self.syncs += 1
         t = self.physics_time
@@ -262,6 +269,8 @@ class DriveSimulator:
             self.network.send_message(cob, payload)
         for drive in self.drives:
             drive.drain_emcy()
+        if self.config.timing == 'sync':
+            self._advance(self._due + nominal)     # the next interval, before its SYNC
 
     def _on_nmt(self, cob_id, data, timestamp):
         if len(data) == 2:
