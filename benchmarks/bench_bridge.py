@@ -32,6 +32,7 @@ GROUP = '239.74.163.7'
 SYNC, TPDO1 = 0x80, tuple(0x180 + n for n in (1, 2, 3, 4))
 RPDO1 = tuple(0x200 + n for n in (1, 2, 3, 4))
 EMCY = tuple(0x80 + n for n in (1, 2, 3, 4))
+HEARTBEATS = tuple(0x700 + n for n in (1, 2, 3, 4))
 
 
 def _port(offset):
@@ -108,8 +109,13 @@ def bridge_udp(ctx, rate=500):
     procs = ctx.children()
     listener = Listener(port)
     try:
-        for name in ('drive_sim', 'hardware_bridge'):
-            procs.start(name, specs[name].command(NAMESPACE, files))
+        procs.start('drive_sim', specs['drive_sim'].command(NAMESPACE, files))
+        end = time.monotonic() + 60.0             # drives up (heartbeats) before the bridge
+        while time.monotonic() < end and not any(cob in HEARTBEATS
+                                                 for _t, cob, _d in listener.frames[-40:]):
+            time.sleep(0.1)
+        procs.check_alive()
+        procs.start('hardware_bridge', specs['hardware_bridge'].command(NAMESPACE, files))
         end = time.monotonic() + 60.0
         while time.monotonic() < end and not any(cob in RPDO1 and data[:2] == b'\x0f\x00'
                                                  for _t, cob, data in listener.frames[-40:]):

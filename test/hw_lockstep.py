@@ -1,6 +1,6 @@
 """A bridge core and the simulated drives on one synthetic clock, frames passed at once.
 
-Test helper (no threads, no bus, no rclpy): what vsa_arm_hw.bus.BridgeBus does
+Test helper (no threads, no bus, no rclpy): what vsa_arm_hw.bridge_bus.BridgeBus does
 over the wire, done in lockstep so that times are exact ("bus time"):
 configure writes the PDO mapping and the settings through each drive's SDO
 server (in CiA 301 order), then every ``cycle()`` delivers the bridge's

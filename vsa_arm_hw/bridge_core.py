@@ -33,7 +33,7 @@ import math
 from vsa_arm_control.model import MOTORS
 from . import cia402 as ds
 from .cia402 import Goal, State
-from .estimation import RateEstimator, joint_state, zeroed_axes
+from .estimation import RateEstimator, measure, zeroed_axes
 from .drive_state import Drive, Measurement
 from .params import BridgeConfig, drive_settings
 from .pdo import drive_layout
@@ -395,27 +395,14 @@ class BridgeCore:
         return None
 
     def _measure(self):
-        c, m = self.config, self.config.model
+        c = self.config
         # rates over the time since the last *measured* SYNC (a cycle without every
         # reply has no Measurement: its interval belongs to the next one)
         last, self._measured_sync_at = self._measured_sync_at, self.sync_at
         dt = self._period if last is None else max(self.sync_at - last, 0.5 * self._period)
-        theta = [a.position(d.counts) for a, d in zip(self.axes, self.drives)]
-        torque = [a.torque(d.torque_permille) for a, d in zip(self.axes, self.drives)]
-        q, tension, tau_e, k, observable = [], [], [], [], []
-        for j in (0, 1):
-            i1, i2 = 2 * j, 2 * j + 1
-            joint = self.joint_axes[i1].position(self.drives[i1].joint_counts) \
-                if c.joint_angle_source == 'joint_encoder' else None
-            forces = None if c.tension_source != 'sensor' else [
-                c.tensions[i].tension(self.drives[i].tension_raw) for i in (i1, i2)]
-            qj, f, te, kj, seen = joint_state(m, theta[i1], theta[i2], forces, joint, self._q[j])
-            self._q[j] = qj
-            q.append(qj)
-            tension += f
-            tau_e.append(te)
-            k.append(kj)
-            observable.append(seen)
+        theta, torque, q, tension, tau_e, k, observable = measure(
+            c, self.axes, self.joint_axes, self.drives, self._q)
+        self._q = list(q)
         rates = [r.update(v, dt) for r, v in zip(self._rates, theta + q)]
         self._stamp_cycle[self.sync_ns] = self.cycle
         if len(self._stamp_cycle) > STAMP_WINDOW:

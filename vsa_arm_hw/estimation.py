@@ -83,6 +83,29 @@ def joint_state(params: ArmParams, theta1, theta2, forces=None, q=None, q_last=0
     return q, forces, tau_e, k, observable
 
 
+def measure(config, axes, joint_axes, drives, q_last):
+    """What the drives' last replies say, in SI units: (theta, torque at the output, q,
+    tension, tau_E, K, observable) from their counts, torque per mille, tension inputs
+    and joint encoders, per ``config.joint_angle_source`` / ``tension_source``."""
+    theta = [a.position(d.counts) for a, d in zip(axes, drives)]
+    torque = [a.torque(d.torque_permille) for a, d in zip(axes, drives)]
+    q, tension, tau_e, k, observable = [], [], [], [], []
+    for j in (0, 1):
+        i1, i2 = 2 * j, 2 * j + 1
+        joint = joint_axes[i1].position(drives[i1].joint_counts) \
+            if config.joint_angle_source == 'joint_encoder' else None
+        forces = None if config.tension_source != 'sensor' else [
+            config.tensions[i].tension(drives[i].tension_raw) for i in (i1, i2)]
+        qj, f, te, kj, seen = joint_state(config.model, theta[i1], theta[i2], forces, joint,
+                                          q_last[j])
+        q.append(qj)
+        tension += f
+        tau_e.append(te)
+        k.append(kj)
+        observable.append(seen)
+    return theta, torque, q, tension, tau_e, k, observable
+
+
 class RateEstimator:
     """Differenced and low-pass filtered rate of a sampled value (tau [s], 0 = raw)."""
 

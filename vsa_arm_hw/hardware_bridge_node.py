@@ -1,6 +1,6 @@
 """hardware_bridge: the rig's four CiA 402 drives as the suite's plant (ROS 2 lifecycle node).
 
-A thin shell on vsa_arm_hw.bus.BridgeBus / bridge_core.BridgeCore (docs/hardware.md):
+A thin shell on vsa_arm_hw.bridge_bus.BridgeBus / bridge_core.BridgeCore (docs/hardware.md):
   configure   connect, NMT reset, checks, PDO mapping over SDO, zeroing, limits and
               comm-loss reaction written to the drives, NMT start, SYNC at ``rate``
   activate    enable every drive, actual position copied to the target (no jump)
@@ -36,7 +36,7 @@ from vsa_arm_control.ros_common import PolledInputs, float_array, latest_value_q
     named_values, on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
 from vsa_arm_control.ros_parameters import declare_schema, watch_parameters
 from vsa_arm_control.wire import JointStateEncoder
-from .bus import BridgeBus
+from .bridge_bus import BridgeBus
 from .diagnostics import entries
 from .params import BRIDGE_SCHEMA, bridge_config
 
