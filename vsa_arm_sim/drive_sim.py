@@ -127,6 +127,7 @@ class DriveSimulator:
         self._t0 = 0.0
         self._last_sync = self._last_tick = None
         self._due = 0.0              # timing sync: the plant time the SYNCs so far ask for
+        self._ahead = (0.0, 0.0)     # wall times [s] of the last stepping ahead
         self._stop = threading.Event()
         self._thread = None
         self._update_inputs()
@@ -240,7 +241,10 @@ class DriveSimulator:
         if not all([d.check_sync(data) for d in self.drives]):
             return
         nominal = self.drives[0].model.cycle_period or 2e-3
-        waited = time.time() - timestamp if timestamp else 0.0   # python-can stamps: time.time()
+        arrived = timestamp           # python-can stamps: time.time()
+        if arrived and self._ahead[0] <= arrived <= self._ahead[1]:
+            arrived = self._ahead[1]  # queued behind our own stepping ahead: not starved
+        waited = time.time() - arrived if arrived else 0.0
         if waited > STALE_SYNC_PERIODS * nominal and self._last_sync is not None:
             self.stale_syncs += 1      # queued while this process was starved: a real drive
             return                     # never sees it late, so it is as good as lost
@@ -270,7 +274,9 @@ class DriveSimulator:
         for drive in self.drives:
             drive.drain_emcy()
         if self.config.timing == 'sync':
+            started = time.time()
             self._advance(self._due + nominal)     # the next interval, before its SYNC
+            self._ahead = (started, time.time())
 
     def _on_nmt(self, cob_id, data, timestamp):
         if len(data) == 2:
