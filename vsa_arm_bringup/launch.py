@@ -14,7 +14,8 @@
 
 Processes (vsa_arm_bringup.suite.process_groups): by default two, ``control``
 (decoupler and the four motor_pid nodes on one executor) and ``plant``
-(joint_sim); ``--single-process`` runs every node in the launcher's own
+(joint_sim, or with --hardware the hardware_bridge, and drive_sim in a third,
+``drives``); ``--single-process`` runs every node in the launcher's own
 process, ``--process-per-node`` one process each. A process is ``python -m
 vsa_arm_bringup.node_group --node NAME=MODULE:CLASS ... --ros-args -r
 __ns:=... --params-file ...``. The node death policy (``--on-exit``), the
