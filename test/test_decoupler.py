@@ -52,6 +52,18 @@ def test_starts_holding_the_measured_position_and_motor_stiffness():
     assert status[0].stiffness_requested == pytest.approx(k0)
 
 
+def test_a_setpoint_before_the_start_is_kept_and_planned_to_from_the_measured_start():
+    core = Decoupler(P, DecouplerConfig())
+    core.set_joint_setpoint(0.0, [0.5, None])        # the shoulder only; nothing measured yet
+    core.start(0.0, (0.3, -0.2), (0.6, 0.5, 0.4, 0.45))
+    assert core.reference.target[:2] == pytest.approx([0.5, -0.2])   # elbow keeps its q
+    (q, _, _), _ = core.reference.sample(0.0)
+    assert list(q) == pytest.approx([0.3, -0.2])       # it starts where the arm is
+    _, t = settle(core, 4.0)
+    (q, _, _), _ = core.reference.sample(t)
+    assert list(q) == pytest.approx([0.5, -0.2])
+
+
 def test_at_rest_the_targets_are_eq15_for_the_gravity_load():
     core = started()
     core.set_stiffness(0.0, (6.0, 4.0))

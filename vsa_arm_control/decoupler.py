@@ -96,6 +96,7 @@ class Decoupler:
         self.params = params
         self.config = config
         self.reference = None
+        self._pending_setpoint = None     # (q_target, velocity) received before start
         self.stiffness_requested = None
         self.load_estimate = [0.0, 0.0]
         self.holding = False
@@ -128,6 +129,10 @@ class Decoupler:
             self.stiffness_requested = list(k)
         else:
             self._replan(t, list(q_measured), None)
+        pending, self._pending_setpoint = self._pending_setpoint, None
+        if pending is not None:
+            target = [q if p is None else p for q, p in zip(q_measured, pending[0])]
+            self.set_joint_setpoint(t, target, None)
 
     def configure(self, config: DecouplerConfig, t=None):
         """New settings; a running reference re-plans under the new limits. New
@@ -156,7 +161,11 @@ class Decoupler:
         return None
 
     def set_joint_setpoint(self, t, q_target, velocity=None):
-        """Plan to q_target [rad] per joint (None = keep that joint's target)."""
+        """Plan to q_target [rad] per joint (None = keep that joint's target). Before
+        ``start`` the newest one is kept and planned to from the measured start."""
+        if not self.started:
+            self._pending_setpoint = (list(q_target), velocity)
+            return
         target = [old if new is None else float(new)
                   for old, new in zip(self.reference.target[:2], q_target)]
         self.holding = False

@@ -182,13 +182,14 @@ class DecouplerNode(PolledInputs, Node):
         except ValueError as err:
             self._refuse('joint_setpoint', err)
             return
-        if not self.core.started:
-            self._warn('joint_setpoint before the first joint_states/motor_states: ignored')
-            return
         velocity = [velocities.get(j, 0.0) for j in self.joints] if velocities else None
         self.health.received('joint_setpoint')
         self.core.set_joint_setpoint(self._now(), [positions.get(j) for j in self.joints],
                                      velocity)
+        if not self.core.started:
+            self._warn('joint_setpoint before the first joint_states/motor_states: kept, '
+                       'the arm moves there once it is measured')
+            return
         now = time.monotonic()
         if self.update_on_setpoint and (self._last_setpoint_update is None or
                                         now - self._last_setpoint_update >= self.period):
