@@ -1,4 +1,4 @@
-"""Pins the VSA joint model (eqs. 1-14, DESIGN.md section 2) against analytic values.
+"""Pins the VSA joint model (eqs. 1-14, docs/design.md, the physics) against analytic values.
 
 Spring law with its slack extension, tendon geometry, joint torque, eq. 12
 stiffness against the numerical slope, the eq. 14 equilibrium, the 2-link

@@ -5,7 +5,7 @@
     python tools/tune_pid.py --p 150 --d 6    # try other gains (any Gains field)
     python tools/tune_pid.py latency          # state -> command latency of the node
 
-Plants (pure, from vsa_arm_control.model, eqs. 1-4, 8 and DESIGN.md sec. 2):
+Plants (pure, from vsa_arm_control.model, eqs. 1-4, 8 and docs/design.md, the physics):
 
 * held:  one motor on its spring, joint clamped at q = 0:
          J th'' + D_m th' = tau_M - Rs F(Rs th)

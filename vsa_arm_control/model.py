@@ -1,6 +1,6 @@
 """Antagonistic VSA joint model and planar 2-link gravity (pure, no rclpy).
 
-Implements paper section II as corrected in DESIGN.md section 2, in SI units:
+Implements paper section II as corrected in docs/design.md (the physics), in SI units:
 
 * spring force, eq. 1, with a slack extension below the fit region;
 * tendon stretch, eqs. 3-4; joint torque, eq. 8; motor load torques, eqs. 9-10;
