@@ -125,6 +125,7 @@ def bridge_udp(ctx, rate=500):
             os.unlink(f)
     cpu = usage['hardware_bridge']['cpu_core']
     figures['cpu_bridge_core'] = cpu
+    figures['cpu_drive_sim_core'] = usage['drive_sim']['cpu_core']
     figures['table'] = [
         ('cycles with every reply', f'{100 * figures["complete_fraction"]:.2f} % of '
                                     f'{figures["cycles"]}'),
@@ -219,6 +220,8 @@ def echo_yardstick(ctx, rate=500):
     finally:
         listener.close()
     figures['processes'] = usage
+    figures['cpu_master_core'] = usage['master']['cpu_core']
+    figures['cpu_echo_core'] = usage['echo']['cpu_core']
     figures['table'] = [
         ('cycles with every reply', f'{100 * figures["complete_fraction"]:.2f} % of '
                                     f'{figures["cycles"]}'),

@@ -267,7 +267,11 @@ class Ros:
         return usage
 
     def close(self):
+        """Shut down (once; the Context's cleanup calls it again)."""
+        if self.executor is None:
+            return
         self.executor.shutdown()
+        self.executor = None
         for node in self.nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=self.context)

@@ -31,7 +31,9 @@ from vsa_arm_control.rates import LOOP_RATE_HZ
 from vsa_arm_control.ros_common import joint_state
 from vsa_arm_control.wire import decode_joint_state
 
-FINGERPRINT_S = (4.0, 6.0)     # s of simulated time whose joint_states are compared
+# s of simulated time whose joint_states are compared: late enough that the probe has
+# discovered the plant (up to ~3 s wall) before the window starts, whatever the speed
+FINGERPRINT_S = (10.0, 12.0)
 
 
 def rate_overrides(rate):
@@ -119,18 +121,24 @@ def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None):
     return figures
 
 
-def lockstep_run(ctx, graph='suite', layout='single', rate=LOOP_RATE_HZ):
-    """The loop on the simulator's clock, as fast as it goes (or its mirror)."""
-    overrides = {'joint_sim': {'initial.joint_positions': [0.3, -0.2]}}  # off equilibrium
+def start_lockstep(ctx, graph, layout, rate):
+    """The lockstep graph's processes, started (the arm off its equilibrium, so it moves)."""
+    overrides = {'joint_sim': {'initial.joint_positions': [0.3, -0.2]}}
     procs = ctx.children()
     table = suite_processes(ctx, layout, rate, True, overrides) if graph == 'suite' else \
         mirror_processes(layout, rate, True)
     for label, argv in table.items():
         procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor})
-    ros = ctx.ros()
+    return procs
+
+
+def lockstep_run(ctx, graph='suite', layout='single', rate=LOOP_RATE_HZ):
+    """The loop on the simulator's clock, as fast as it goes (or its mirror)."""
+    ros = ctx.ros()          # the probe first: it must see the states from the start
     probe = ros.node('bench_probe')
     rows = raw_recorder(probe, JointState, 'joint_states', depth=10000)
     every = raw_recorder(probe, JointState, 'joint_states', depth=10000)   # never cleared
+    procs = start_lockstep(ctx, graph, layout, rate)
     if not ros.spin_until(lambda: len(rows) > 50, 60.0):
         procs.check_alive()
         raise RuntimeError(f'no lockstep progress within 60 s (logs {ctx.log_dir})')
@@ -152,6 +160,33 @@ def lockstep_run(ctx, graph='suite', layout='single', rate=LOOP_RATE_HZ):
     if 'fingerprint' in out:
         out['table'].append(('fingerprint states', f'{len(out["fingerprint"])} in '
                                                    f'{FINGERPRINT_S} s simulated'))
+    return out
+
+
+def lockstep_twice(ctx, layout='single', rate=LOOP_RATE_HZ):
+    """Determinism: two fresh lockstep runs, their joint_states compared to the bit."""
+    prints = []
+    for _ in range(2):
+        ros = ctx.ros()
+        rows = raw_recorder(ros.node('bench_probe'), JointState, 'joint_states', depth=10000)
+        procs = start_lockstep(ctx, 'suite', layout, rate)
+        prints.append(fingerprint(ros, rows))
+        procs.check_alive()
+        procs.stop()
+        ros.close()
+    a, b = prints
+    common = sorted(set(a) & set(b), key=int)
+    differ = [s for s in common if a[s] != b[s]]
+    expected = int(round((FINGERPRINT_S[1] - FINGERPRINT_S[0]) * rate)) + 1
+    out = {'rate_hz': rate, 'compared_states': len(common), 'expected_states': expected,
+           'differing_states': len(differ),
+           # a probe that fell behind may miss a state (the writer keeps the last 10)
+           'deterministic': len(common) >= 0.9 * expected and not differ,
+           'first_difference_s': int(differ[0]) * 1e-9 if differ else None}
+    out['table'] = [('states compared', f'{len(common)} of {expected} in {FINGERPRINT_S} s '
+                                        f'simulated at {rate:g} Hz'),
+                    ('bit-identical', 'yes' if out['deterministic'] else
+                     f'no: {len(differ)} differ, first at {out["first_difference_s"]} s')]
     return out
 
 
@@ -200,13 +235,15 @@ register('mirror_default', loop, graph='mirror')
 register('chain_1000hz', chain)
 register('lockstep_single', lockstep_run)
 register('mirror_lockstep_single', lockstep_run, graph='mirror')
+register('lockstep_single_1000hz', lockstep_run, rate=1000.0)
+register('mirror_lockstep_single_1000hz', lockstep_run, graph='mirror', rate=1000.0)
+register('lockstep_deterministic', lockstep_twice)
 register('loop_single', loop, layout='single')
 register('mirror_single', loop, graph='mirror', layout='single')
 register('loop_per_node', loop, quick=False, layout='per-node')
 register('mirror_per_node', loop, quick=False, graph='mirror', layout='per-node')
 register('loop_default_1000hz', loop, quick=False, rate=1000.0)
 register('mirror_default_1000hz', loop, quick=False, graph='mirror', rate=1000.0)
-register('lockstep_single_1000hz', lockstep_run, quick=False, rate=1000.0)
 register('lockstep_two', lockstep_run, quick=False, layout='two')
 _XML = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds')
 for _tag, _env in (('shm', {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}),

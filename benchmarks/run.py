@@ -17,6 +17,7 @@ yardstick (a bare rclpy mirror of the same graph, four bare relays, a bare
 node's start), the ratios, and the targets, judged as ratios wherever an
 absolute figure would depend on the machine. One JSON holds everything:
 meta (command, machine, load before and after), every run, the summary.
+The exit status is 1 when a target is not met or a benchmark failed.
 
 Benchmarks live in loops.py, latency.py, startup.py and simcost.py
 (``register(name, fn, quick=...)``, harness.py); what each figure means:
@@ -75,6 +76,10 @@ PAIRS = [
      'mirror_default_1000hz', 'cpu_per_cycle_us'),
     ('lockstep one process, real-time factor', 'lockstep_single', 'real_time_factor',
      'mirror_lockstep_single', 'real_time_factor'),
+    ('lockstep one process at 1 kHz, real-time factor', 'lockstep_single_1000hz',
+     'real_time_factor', 'mirror_lockstep_single_1000hz', 'real_time_factor'),
+    ('lockstep one process at 1 kHz, CPU per step', 'lockstep_single_1000hz',
+     'cpu_per_step_us', 'mirror_lockstep_single_1000hz', 'cpu_per_step_us'),
     ('lockstep, real-time factor vs the pure loop', 'lockstep_single', 'real_time_factor',
      'pure_loop', 'real_time_factor'),
     ('plant process start', 'startup', 'plant_s', 'startup', 'bare_s'),
@@ -83,6 +88,12 @@ PAIRS = [
     ('motor_pid latency p50', 'latency_pid', 'node_p50_us', 'latency_pid', 'relay_p50_us'),
     ('decoupler latency p50', 'latency_decoupler', 'node_p50_us', 'latency_decoupler',
      'relay_p50_us'),
+    ('bridge: SYNC -> all replies p99', 'bridge_udp_500hz', 'sync_to_replies_p99_us',
+     'bridge_echo_yardstick', 'sync_to_replies_p99_us'),
+    ('bridge: cycles with every reply', 'bridge_udp_500hz', 'complete_fraction',
+     'bridge_echo_yardstick', 'complete_fraction'),
+    ('bridge CPU vs a bare python-can master', 'bridge_udp_500hz', 'cpu_bridge_core',
+     'bridge_echo_yardstick', 'cpu_master_core'),
 ]
 
 # (target, benchmark, key, 'ratio' to the PAIRS yardstick or 'value', test)
@@ -93,10 +104,16 @@ TARGETS = [
      'loop_default', 'cpu_total_core', 'ratio', lambda r: r <= 2.0),
     ('default launch: CPU per cycle <= 1.2 x its bare mirror', 'loop_default',
      'cpu_per_cycle_us', 'ratio', lambda r: r <= 1.2),
-    ('lockstep, one process: >= 3 x real time at the loop rate', 'lockstep_single',
-     'real_time_factor', 'value', lambda v: v >= 3.0),
-    ('lockstep, one process: deterministic (repetitions identical to the bit)',
-     'lockstep_single', 'deterministic', 'value', lambda v: v is True),
+    ('one process: CPU per cycle <= 1.2 x its bare mirror', 'loop_single',
+     'cpu_per_cycle_us', 'ratio', lambda r: r <= 1.2),
+    ('lockstep, one process: >= 3 x real time with the loop at 1 kHz',
+     'lockstep_single_1000hz', 'real_time_factor', 'value', lambda v: v >= 3.0),
+    ('lockstep, one process: >= 3 x real time at the default loop rate (500 Hz)',
+     'lockstep_single', 'real_time_factor', 'value', lambda v: v >= 3.0),
+    ('lockstep, one process: deterministic (two runs identical to the bit)',
+     'lockstep_deterministic', 'deterministic', 'value', lambda v: v is True),
+    ('lockstep, one process: deterministic across the repetitions', 'lockstep_single',
+     'deterministic', 'value', lambda v: v is True),
     ('each process ready <= 1 s after it starts (plant)', 'startup', 'plant_s', 'value',
      lambda v: v <= 1.0),
     ('each process ready <= 1 s after it starts (control)', 'startup', 'control_s', 'value',
@@ -131,9 +148,19 @@ def flatten(figures):
             continue
         if isinstance(value, dict):
             out.update({f'{key}_{k}': v for k, v in flatten(value).items()})
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        elif isinstance(value, (int, float)):
             out[key] = value
     return out
+
+
+def figure_summary(values):
+    """Median, min, max and count of one figure over the repetitions (a flag: all of
+    them must hold)."""
+    if all(isinstance(v, bool) for v in values):
+        return {'median': all(values), 'min': min(values), 'max': max(values),
+                'n': len(values)}
+    return {'median': statistics.median(values), 'min': min(values), 'max': max(values),
+            'n': len(values)}
 
 
 def summarise(runs):
@@ -143,8 +170,7 @@ def summarise(runs):
     for name, reps in runs.items():
         good = [flatten(r) for r in reps if 'error' not in r]
         keys = sorted({k for r in good for k in r})
-        out[name] = {k: {'median': statistics.median(vals), 'min': min(vals), 'max': max(vals),
-                         'n': len(vals)}
+        out[name] = {k: figure_summary(vals)
                      for k in keys for vals in [[r[k] for r in good if k in r]] if vals}
         prints = [r['fingerprint'] for r in reps if r.get('fingerprint')]
         if len(prints) >= 2:
@@ -245,7 +271,8 @@ def print_summary(pair_rows, targets):
     print('\n== targets')
     for t in targets:
         mark = {True: 'met    ', False: 'NOT MET', None: 'not run'}[t['met']]
-        value = '' if t['value'] is None else f' ({t["kind"]} {t["value"]:.3g})'
+        value = '' if t['value'] is None else f' ({t["kind"]} {t["value"]:.3g})' \
+            if not isinstance(t['value'], bool) else f' ({t["value"]})'
         print(f'   [{mark}] {t["target"]}{value}')
 
 
@@ -278,7 +305,7 @@ def main(argv=None):
     if args.list:
         for name, (fn, kwargs, quick) in BENCHMARKS.items():
             extra = ', '.join(f'{k}={v}' for k, v in kwargs.items())
-            doc = (fn.__doc__ or '').strip().split('\n')[0]
+            doc = ' '.join((fn.__doc__ or '').strip().split('\n\n')[0].split())
             print(f'{name:26s} {"" if quick else "(--full) "}{doc}{" [" + extra + "]" if extra else ""}')
         return 0
     if args.one:
@@ -319,7 +346,13 @@ def main(argv=None):
             json.dump({'meta': meta, 'runs': runs, 'summary': summary, 'pairs': pair_rows,
                        'targets': targets}, f, indent=1, default=str)
         print(f'wrote {args.output}')
-    return 0
+    failed = [t['target'] for t in targets if t['met'] is False]
+    errors = [name for name, reps in runs.items() if any('error' in r for r in reps)]
+    if errors:
+        print(f'benchmark(s) with errors: {", ".join(errors)}')
+    if failed:
+        print(f'{len(failed)} target(s) NOT MET')
+    return 1 if failed or errors else 0
 
 
 if __name__ == '__main__':

@@ -85,15 +85,17 @@ def pure_costs(ctx):
     from vsa_arm_control.decoupler import Decoupler
     from vsa_arm_control.model import ArmParams
     from vsa_arm_control.pid import Gains, Pid
-    core = Decoupler(ArmParams())
-    core.reset([0.3, -0.2], [5.0, 5.0])
+    params = ArmParams()
+    core = Decoupler(params)
+    core.start(0.0, [0.3, -0.2], [0.6, 0.4, 0.5, 0.5])       # holding the measured pose
+    core.set_joint_setpoint(0.0, [0.35, -0.2])
     pid = Pid(Gains())
     n_dec, n_pid = (1000, 10000) if ctx.quick else (5000, 50000)
+    clock = iter(range(1, 10 ** 9))
 
     def best(fn, n):
         return min(timeit.repeat(fn, number=n, repeat=3)) / n * 1e6
-    dec = best(lambda: core.update(0.002, [0.35, -0.2], [5.0, 5.0], [0.3, -0.2], [0.01, 0.0]),
-               n_dec)
+    dec = best(lambda: core.update(next(clock) * 0.002, [0.3, -0.2], [0.0, 0.0]), n_dec)
     p = best(lambda: pid.update(0.5, 0.49, 0.001, 0.1, 0.05), n_pid)
     # A motor_states message both ways: vsa_arm_control.wire vs rclpy's objects.
     from rclpy.serialization import deserialize_message, serialize_message

@@ -11,7 +11,9 @@ commands, then a bumpless restart (integral kept); stale setpoint -> hold the
 last setpoint without velocity feed-forward; bad input is rejected and the
 last good input stays; the setpoint is polled: the state that follows a new
 setpoint takes it; /diagnostics counts the answered states and names a stale
-motor_states (ERROR). The rules themselves: test_motor_control.py.
+motor_states (ERROR); the PIDs of one process decode equal bytes once, and
+each judges only its own entry (NaN, range, repeated name). The rules
+themselves: test_motor_control.py.
 
 Lockstep, no timing assertions: each state carries a unique stamp and the
 test waits for the command stamped with it.
@@ -336,3 +338,32 @@ def test_on_the_plants_time_timeouts_count_in_state_stamps(ros):
     # 3 steps old (> 2.5 DT): held, without velocity
     assert_allclose(rig.send_state(0.009, 0.0), mirror.update(0.01, 0.009, DT, 0.0, 0.0),
                     rtol=1e-12)
+
+
+def test_the_pids_of_a_process_decode_each_message_once_and_judge_their_own_entry(monkeypatch):
+    from rclpy.serialization import serialize_message
+    from vsa_arm_control.motor_control import INPUT_RANGES
+    calls = []
+    real = motor_pid_node.read_joint_state
+    monkeypatch.setattr(motor_pid_node, 'read_joint_state', lambda raw: calls.append(1) or
+                        real(raw))
+    monkeypatch.setattr(motor_pid_node, '_DECODED', {})
+    good = serialize_message(joint_state(MOTORS, [0.1, 0.2, math.nan, 0.4], [0.0] * 4))
+    same = bytes(bytearray(good))                   # equal bytes, another object
+    ranges = INPUT_RANGES['motor_states']
+    first = motor_pid_node.shared_decode('motor_states', good)
+    assert motor_pid_node.shared_decode('motor_states', same) is first and len(calls) == 1
+    assert motor_pid_node.own_entries(first, 'shoulder_m2', ranges, 'motor_states') == \
+        [0.2, 0.0, None]
+    with pytest.raises(ValueError, match=r'motor_states.position: non-finite value nan'):
+        motor_pid_node.own_entries(first, 'elbow_m1', ranges, 'motor_states')
+    far = serialize_message(joint_state(MOTORS, [0.1, 200.0, 0.3, 0.4]))
+    with pytest.raises(ValueError, match=r'motor_states.position: shoulder_m2 = 200 rad '
+                                         r'outside \[-100, 100\] rad'):
+        motor_pid_node.own_entries(motor_pid_node.shared_decode('motor_states', far),
+                                   'shoulder_m2', ranges, 'motor_states')
+    assert len(calls) == 2                            # new bytes: decoded anew
+    twice = motor_pid_node.shared_decode('x', serialize_message(
+        joint_state(['elbow_m1', 'elbow_m1'], [0.1, 0.2])))
+    with pytest.raises(ValueError, match=r"name: 2 entries for 'elbow_m1'"):
+        motor_pid_node.own_entries(twice, 'elbow_m1', ranges)

@@ -133,7 +133,7 @@ class MotorPidNode(PolledInputs, Node):
         """(stamp [ns], position, velocity or None, effort or 0) of this motor, or None."""
         ranges = INPUT_RANGES[topic]
         try:
-            msg = read_joint_state(raw)
+            msg = shared_decode(topic, raw)
             position, velocity, effort = own_entries(msg, self.motor, ranges, topic)
             return msg.stamp_ns, position, velocity, effort or 0.0
         except ValueError as exc:
@@ -182,36 +182,53 @@ class MotorPidNode(PolledInputs, Node):
             self._warn(*self.control.problems.pop(0))
 
 
+_DECODED = {}     # topic -> (bytes, JointStateData): the last message decoded
+
+
+def shared_decode(topic, raw):
+    """read_joint_state(raw), decoded once for all the PIDs of a process: each of them
+    reads the same motor_states and motor_setpoint bytes, one after the other."""
+    last = _DECODED.get(topic)
+    if last is not None and last[0] == raw:
+        return last[1]
+    msg = read_joint_state(raw)
+    _DECODED[topic] = (raw, msg)
+    return msg
+
+
 def own_entries(msg, name, ranges=None, topic=''):
     """``name``'s (position, velocity, effort) in a JointState; None for an empty velocity
     or effort (position is required). Raises ValueError naming the field: a length
     mismatch, not exactly one entry for ``name``, a non-finite value or one outside
     ``ranges[field]`` (a Bound). Only this entry is judged (a NaN for another motor is
-    that PID's problem), by index: it runs at the loop rate, twice per state."""
+    that PID's problem), by index: it runs at the loop rate, twice per state, so the
+    texts are built only for a refusal."""
     names = msg.name
-    if names.count(name) != 1:
+    n = len(names)
+    i = names.index(name) if name in names else -1
+    if i < 0 or name in names[i + 1:]:
         raise ValueError(f'{topic + "." if topic else ""}name: {names.count(name)} entries '
                          f'for {name!r} in {list(names)}')
-    i, n = names.index(name), len(names)
     out = []
     for field, values in (('position', msg.position), ('velocity', msg.velocity),
                           ('effort', msg.effort)):
         if not values and field != 'position':
             out.append(None)
             continue
-        where = f'{topic}.{field}' if topic else field
         if len(values) != n:
-            raise ValueError(f'{where}: {len(values)} values for {n} names')
+            raise ValueError(f'{_where(topic, field)}: {len(values)} values for {n} names')
         value = values[i]
         bound = ranges.get(field) if ranges else None
-        if bound is not None:
-            reason = bound.problem(where, name, value)
-            if reason:
-                raise ValueError(reason)
-        elif not math.isfinite(value):
-            raise ValueError(f'{where}: non-finite value {value} for {name!r}')
+        if not math.isfinite(value):
+            raise ValueError(f'{_where(topic, field)}: non-finite value {value} for {name!r}')
+        if bound is not None and not bound.low <= value <= bound.high:
+            raise ValueError(bound.problem(_where(topic, field), name, value))
         out.append(value)
     return out
+
+
+def _where(topic, field):
+    return f'{topic}.{field}' if topic else field
 
 
 def main(args=None):
