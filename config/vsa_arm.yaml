@@ -82,6 +82,7 @@
 /vsa_arm/estimator:
   ros__parameters:
     update_rate: 250.0              # Hz
+    time_source: node_clock         # node_clock (timer) | joint_states (the plant's stamps)
     external_torque:
       source: tensions              # tensions | joint_states (tau_E for the momentum observer)
       gain: 50.0                    # 1/s, momentum observer: time constant 20 ms

@@ -4,8 +4,11 @@ Pins: two lockstep runs of the whole suite in one process give the same
 joint_states, stamp for stamp, to the last bit (the arm starts off its
 equilibrium, so it moves); the stamps are the simulated time, one step
 period apart from one period on (never 0); the decoupler updates once per
-step on the plant's time, none missed; ``vsa_arm_launch --lockstep`` runs
-the suite in one process and publishes /clock.
+step on the plant's time, none missed; no node of the suite takes /clock
+(each runs on the stamps of its states), and the estimator, once listened
+to, updates on the joint_states stamps at its update_rate with no timer;
+``vsa_arm_launch --lockstep`` runs the suite in one process and publishes
+/clock.
 """
 
 import os
@@ -15,6 +18,7 @@ import sys
 
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from vsa_arm_bringup.testing import SuiteHarness
 from vsa_arm_control.rates import LOOP_RATE_HZ
@@ -50,6 +54,22 @@ def test_two_lockstep_runs_give_the_same_joint_states_to_the_bit():
     assert all(second[s] == first[s] for s in stamps)
     assert first[stamps[-1]] != first[stamps[0]]                  # the arm moved
     assert cycles >= STEPS - 1 and missed == 0                    # an update per step
+
+
+def test_no_node_takes_clock_and_the_estimator_updates_on_the_plants_stamps():
+    with SuiteHarness(lockstep=True, overrides=OFF_EQUILIBRIUM) as arm:
+        estimator = arm.suite_nodes['estimator']
+        clock_readers = {i.node_name for i in arm.watch.get_subscriptions_info_by_topic('/clock')}
+        assert not clock_readers & set(arm.suite_nodes), clock_readers
+        updates = []
+        update = estimator.core.update
+        estimator.core.update = lambda t, *a: updates.append(t) or update(t, *a)
+        estimates = arm.watch.listen('estimated/stiffness', Float64MultiArray, keep=10)
+        assert arm.spin_until(lambda: len(updates) >= 50 and estimates, timeout=60.0)
+        assert estimator.active and estimator._timer is None
+        period = 1.0 / estimator.get_parameter('update_rate').value
+        gaps = [b - a for a, b in zip(updates[1:], updates[2:])]
+        assert all(abs(g - period) < 1e-9 for g in gaps), gaps[:10]
 
 
 def test_the_launcher_runs_lockstep_in_one_process_and_publishes_clock(ros):

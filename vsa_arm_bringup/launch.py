@@ -18,8 +18,9 @@ start and stop order and ``--realtime`` are vsa_arm_bringup.supervise's.
 
 ``--lockstep``: the whole suite on the simulator's clock (suite.lockstep):
 joint_sim steps once every PID has answered its newest state and publishes
-/clock, every other node runs with use_sim_time (timers and timeouts in
-simulated time); one process unless a layout is given, where the run is
+/clock; the decoupler, the PIDs and the estimator run on the stamps of the
+states they work on, any other node with use_sim_time (timers and timeouts
+in simulated time); one process unless a layout is given, where the run is
 deterministic (two runs give the same joint_states to the last bit).
 
 One suite per domain and namespace: the launcher refuses to start when

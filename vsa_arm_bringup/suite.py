@@ -12,10 +12,11 @@ together in one OS process:
 
 ``lockstep(specs)``: the same nodes on the simulator's clock, each with its
 ``lockstep`` parameters: the plant steps on the motor commands and publishes
-/clock; the decoupler and the PIDs take the plant's time from the stamps of
-the states they work on (``time_source``), so their updates, dt and timeouts
-run in simulated time without a /clock delivery to each of them per step
-(measured: ~40 % of a lockstep step); any other node gets use_sim_time.
+/clock; the decoupler, the PIDs and the estimator take the plant's time from
+the stamps of the states they work on (``time_source``), so their updates,
+dt and timeouts run in simulated time without a /clock delivery to each of
+them per step (a /clock subscription is a callback per step, even for an
+idle node); any other node gets use_sim_time.
 """
 
 from dataclasses import dataclass, field, replace
@@ -80,7 +81,8 @@ def control_nodes():
                      lockstep={'time_source': 'joint_states'})] + [
         NodeSpec(f'{m}_pid', 'vsa_arm_control.motor_pid_node', 'MotorPidNode', {'motor': m},
                  lockstep={'time_source': 'motor_states'}) for m in MOTORS] + [
-        NodeSpec('estimator', 'vsa_arm_control.estimator_node', 'EstimatorNode')]
+        NodeSpec('estimator', 'vsa_arm_control.estimator_node', 'EstimatorNode',
+                 lockstep={'time_source': 'joint_states'})]
 
 
 def plant_nodes():

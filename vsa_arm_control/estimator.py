@@ -32,6 +32,10 @@ SOURCES = ('tensions', 'joint_states')
 ESTIMATOR_SCHEMA = Schema([
     Param('update_rate', 250.0, 'estimates per second (each takes the newest joint_states, '
           'motor_states and spring_tension)', 'Hz', low=1.0, high=2000.0, read_only=True),
+    Param('time_source', 'node_clock', 'when it updates: node_clock (a timer at update_rate) '
+          'or joint_states (the plant\'s: on each joint_states a period newer than the '
+          'last update; for a lockstep plant, with no /clock taken per step)', read_only=True,
+          choices=('node_clock', 'joint_states')),
     Param('external_torque.source', 'tensions', 'the spring torque tau_E the observer uses: '
           'from the measured tensions (eq. 8) or joint_states.effort', choices=SOURCES),
     Param('external_torque.gain', 50.0, 'momentum observer gain K_O: the estimate follows the '

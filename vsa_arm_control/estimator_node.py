@@ -9,9 +9,13 @@ Behaviour: vsa_arm_control.estimator. Topics (relative to the namespace):
   pub  estimated/spring_torque    Float64MultiArray  tau_E from the tensions, per joint [N m]
   pub  estimated/external_torque  Float64MultiArray  momentum observer, per joint [N m]
 All inputs are polled and taken at ``update_rate``; the observer's time is the
-joint_states stamp. It works only while one of its outputs has a subscriber
-(checked every DEMAND_CHECK_S): idle, it holds no input subscription and no
-update timer, so the plant does not even publish spring_tension for it; its
+joint_states stamp. With ``time_source: joint_states`` (a lockstep run) it
+updates instead on each joint_states a period newer than the last update
+(vsa_arm_control.plant_clock), taking the other inputs then: no timer and no
+/clock, so it is deterministic and, idle, costs the lockstep loop nothing. It
+works only while one of its outputs has a subscriber (checked every
+DEMAND_CHECK_S on the steady clock): idle, it holds no input subscription and
+no update timer, so the plant does not even publish spring_tension for it; its
 observer restarts when it wakes. Layout labels name the output entries. Inputs are judged against estimator.INPUT_RANGES; a refused
 message is counted in ``rejections`` with a throttled warning naming the
 topic and field, and the last good value stays.
@@ -24,9 +28,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .estimator import ESTIMATOR_SCHEMA, INPUT_RANGES, Estimator
+from .diagnostics import steady_clock
 from .graph_watch import WriterWatch
 from .inputs import Rejections, checked_array, checked_joint_state
 from .model import JOINTS, MOTORS, arm_params_from
+from .plant_clock import UPDATE, PlantClock
 from .ros_common import PolledInputs, float_array, latest_value_qos, on_demand_publisher, \
     read_float_array, read_joint_state, spin_nodes
 from .ros_parameters import declare_schema, watch_parameters
@@ -49,34 +55,50 @@ class EstimatorNode(PolledInputs, Node):
         self.latest = None                     # the last Estimates
         self._sample = None                    # newest joint sample: (stamp [s], q, dq, tau_E)
         self._period = 1.0 / values['update_rate']
+        self.on_stamps = values['time_source'] == 'joint_states'
+        self._plant_clock = None               # on the plant's time, while active
+        self.active = False
         self._inputs, self._timer = [], None   # only while the outputs are wanted
         self.outputs = {topic: on_demand_publisher(self, Float64MultiArray, topic)
                         for topic in OUTPUTS}
         self.writers = WriterWatch(self, {'joint_states': None, 'motor_states': None})
-        self.create_timer(DEMAND_CHECK_S, self._on_demand)
-
-    @property
-    def active(self) -> bool:
-        return self._timer is not None
+        self.create_timer(DEMAND_CHECK_S, self._on_demand, clock=steady_clock())
 
     def _on_demand(self):
         wanted = any(listeners.count for _, listeners in self.outputs.values())
         if wanted and not self.active:
-            qos = latest_value_qos()
-            self._inputs = [self.create_polled_subscription(JointState, topic, callback, qos,
-                                                            raw=True)
-                            for topic, callback in (('joint_states', self._on_joint_states),
-                                                    ('motor_states', self._on_motor_states))]
-            self._inputs.append(self.create_polled_subscription(
-                Float64MultiArray, 'spring_tension', self._on_tensions, qos, raw=True))
-            self._timer = self.create_timer(self._period, self._update)
+            self._wake()
         elif not wanted and self.active:
             for subscription in self._inputs:
                 self.destroy_subscription(subscription)
-            self.destroy_timer(self._timer)
+            if self._timer is not None:
+                self.destroy_timer(self._timer)
             self._inputs, self._timer, self._sample = [], None, None
+            self.active, self._plant_clock = False, None
             self.core.observer.reset()
             self.core.tensions = self.core.motor_angles = None
+
+    def _wake(self):
+        qos = latest_value_qos()
+        self._inputs = [self.create_polled_subscription(JointState, 'motor_states',
+                                                        self._on_motor_states, qos, raw=True),
+                        self.create_polled_subscription(Float64MultiArray, 'spring_tension',
+                                                        self._on_tensions, qos, raw=True)]
+        if self.on_stamps:     # every joint_states on arrival; an update when one is due
+            self._plant_clock = PlantClock(self._period)
+            self._joint_states = self.create_subscription(
+                JointState, 'joint_states', self._on_joint_states_stamped, 10, raw=True)
+            self._inputs.append(self._joint_states)
+        else:
+            self._inputs.append(self.create_polled_subscription(
+                JointState, 'joint_states', self._on_joint_states, qos, raw=True))
+            self._timer = self.create_timer(self._period, self._update)
+        self.active = True
+
+    def _on_joint_states_stamped(self, raw):
+        stamp_ns = self._on_joint_states(raw)
+        if stamp_ns is not None and self._plant_clock.tick(stamp_ns) == UPDATE:
+            self._update()
 
     def _apply(self, values, changed):
         if changed & {'external_torque.source', 'external_torque.gain'}:
@@ -87,17 +109,19 @@ class EstimatorNode(PolledInputs, Node):
             self.get_logger().warning(f'{topic} rejected: {reason}; keeping the last good one')
 
     def _on_joint_states(self, raw):
+        """Take a joint_states sample; its stamp [ns], or None when it is refused."""
         try:
             msg = read_joint_state(raw)
             got = checked_joint_state('joint_states', msg, JOINTS, INPUT_RANGES['joint_states'],
                                       ('position', 'velocity'))
         except ValueError as err:
             self._refuse('joint_states', err)
-            return
+            return None
         effort = got.get('effort')
         self._sample = (msg.stamp_ns * 1e-9, [got['position'][j] for j in JOINTS],
                         [got['velocity'][j] for j in JOINTS],
                         [effort[j] for j in JOINTS] if effort else None)
+        return msg.stamp_ns
 
     def _on_motor_states(self, raw):
         try:
@@ -117,7 +141,8 @@ class EstimatorNode(PolledInputs, Node):
 
     def _update(self):
         for subscription in self._inputs:
-            self.take_polled(subscription)
+            if subscription in self._polled:
+                self.take_polled(subscription)
         if self._sample is None:
             return
         estimates = self.core.update(*self._sample)
