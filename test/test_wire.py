@@ -4,7 +4,8 @@ decode_joint_state(serialize_message(m)) gives m's fields, and
 deserialize_message(JointStateEncoder.encode(...)) gives the message built
 with rclpy, for names, frame ids and field sets that move every alignment
 boundary; both byte orders; the name cache never mixes up two publishers;
-a malformed buffer raises ValueError, never another exception.
+a malformed buffer raises ValueError, never another exception; encode_time
+is rclpy's serialized Time and Clock.
 """
 
 import math
@@ -82,6 +83,15 @@ def test_stamp_round_trip(sec, nanosec):
     data = decode_joint_state(raw)
     assert (data.stamp_sec, data.stamp_nanosec) == (sec, nanosec)
     assert data.stamp_ns == sec * 1_000_000_000 + nanosec
+
+
+@pytest.mark.parametrize('sec, nanosec', [(0, 0), (-5, 999_999_999), (2 ** 31 - 1, 1)])
+def test_encode_time_is_rclpys_time_and_clock(sec, nanosec):
+    from rosgraph_msgs.msg import Clock
+    time_msg = Time(sec=sec, nanosec=nanosec)
+    assert wire.encode_time(sec, nanosec) == serialize_message(time_msg) == \
+        serialize_message(Clock(clock=time_msg))
+    assert deserialize_message(wire.encode_time(sec, nanosec), Clock).clock == time_msg
 
 
 def test_the_name_cache_keeps_publishers_apart():

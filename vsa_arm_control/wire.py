@@ -248,3 +248,12 @@ class JointStateEncoder:
                     raise ValueError(f'expected {n} values per field, got {len(v)}')
                 args.extend(v)
         return self._struct.pack(*args)
+
+
+_TIME = struct.Struct('<4siI')
+
+
+def encode_time(sec: int, nanosec: int) -> bytes:
+    """A serialized builtin_interfaces/Time, which is also a rosgraph_msgs/Clock (its one
+    field): joint_sim's /clock, a message per lockstep step, without a message object."""
+    return _TIME.pack(CDR_LE, sec, nanosec)

@@ -31,7 +31,7 @@ Publishes, once per simulation step:
   joint_sim/status: Float64MultiArray, only while subscribed; status fields
                   STATUS_FIELDS: the payload [kg], the end-stop torques [N m],
                   1.0 while the plant is stopped by a fault
-  /clock          rosgraph_msgs/Clock, simulated time (only with publish_clock)
+  /clock          rosgraph_msgs/Clock, simulated time (with publish_clock, while subscribed)
   /diagnostics    diagnostic_msgs/DiagnosticArray (vsa_arm_control.diagnostics):
                   step rate against step_rate, late and missed steps, the age of
                   each motor's command, the fault, the real-time factor
@@ -59,7 +59,6 @@ use_sim_time says.
 import math
 import time
 
-from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -74,7 +73,7 @@ from vsa_arm_control.ros_common import PolledInputs, clock_ns, declare_model_par
     float_array, latest_value_qos, on_demand_publisher, read_joint_state, \
     spin_nodes, stamp_parts
 from vsa_arm_control.ros_parameters import declare_schema, watch_parameters
-from vsa_arm_control.wire import JointStateEncoder
+from vsa_arm_control.wire import JointStateEncoder, encode_time
 from .plant import JOINTS, MOTORS
 from .sim_core import SimCore, sim_schema
 from .sim_diagnostics import SimHealth
@@ -118,7 +117,9 @@ class JointSimNode(PolledInputs, Node):
         self.pub_tension = on_demand_publisher(self, Float64MultiArray, 'spring_tension')
         self.pub_contact = on_demand_publisher(self, Float64MultiArray, 'contact_force')
         self.pub_status = on_demand_publisher(self, Float64MultiArray, 'joint_sim/status')
-        self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
+        # /clock as bytes, and only while someone takes it (no suite node does in lockstep).
+        self.pub_clock = on_demand_publisher(self, Clock, '/clock') if self.publish_clock \
+            else None
         if self.lockstep:    # a full set of commands triggers the step: none may be lost
             self.create_subscription(JointState, 'motor_command', self._on_command, 10, raw=True)
             self._command_sub = None
@@ -214,8 +215,8 @@ class JointSimNode(PolledInputs, Node):
         stamp = core.time_ns if self.lockstep or self.publish_clock else clock_ns(self.get_clock())
         core.published(stamp)
         sec, nanosec = stamp_parts(stamp)
-        if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+        if self.pub_clock is not None and self.pub_clock[1].count:
+            self.pub_clock[0].publish(encode_time(sec, nanosec))
         self.pub_joints.publish(
             self._joint_states_out.encode(sec, nanosec, x[0:2], x[2:4], out.joint_torque))
         self.pub_motors.publish(
