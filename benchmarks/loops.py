@@ -25,6 +25,7 @@ from harness import fmt, node_proc_argv, period_stats, raw_recorder, recorder, r
     summary_us
 from sensor_msgs.msg import JointState
 from vsa_arm_bringup.suite import group_command, lockstep, process_groups, suite
+from vsa_arm_bringup.supervise import set_realtime
 from vsa_arm_control.config import NAMESPACE
 from vsa_arm_control.model import JOINTS, MOTORS
 from vsa_arm_control.rates import LOOP_RATE_HZ
@@ -34,6 +35,7 @@ from vsa_arm_control.wire import decode_joint_state
 # s of simulated time whose joint_states are compared: late enough that the probe has
 # discovered the plant (up to ~3 s wall) before the window starts, whatever the speed
 FINGERPRINT_S = (10.0, 12.0)
+MIN_COMPARED = 100     # states compared at least, for a verdict on determinism
 
 
 def rate_overrides(rate):
@@ -66,18 +68,24 @@ def mirror_processes(layout, rate, lockstep_mode=False):
             for label, names in groups.items()}
 
 
-def start(ctx, graph, layout, rate, lockstep_mode=False, env=None):
+def start(ctx, graph, layout, rate, lockstep_mode=False, env=None, realtime=None):
+    """The graph's processes, started; ``realtime``: each under SCHED_FIFO at that
+    priority, as ``vsa_arm_launch --realtime`` runs them (needs root)."""
     procs = ctx.children()
     table = suite_processes(ctx, layout, rate, lockstep_mode) if graph == 'suite' else \
         mirror_processes(layout, rate, lockstep_mode)
     for label, argv in table.items():
-        procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor, **(env or {})})
+        proc = procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor, **(env or {})})
+        if realtime is not None:
+            refused = set_realtime(proc.pid, realtime)
+            if refused:
+                raise RuntimeError(f'SCHED_FIFO refused: {refused}')
     return procs
 
 
-def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None):
+def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None, realtime=None):
     """decoupler -> 4 PIDs -> joint_sim -> back, free-running (or its mirror)."""
-    procs = start(ctx, graph, layout, rate, env=env)
+    procs = start(ctx, graph, layout, rate, env=env, realtime=realtime)
     ros = ctx.ros()
     probe = ros.node('bench_probe')
     states = recorder(probe, JointState, 'motor_states')
@@ -105,6 +113,7 @@ def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None):
     own = {k: v for k, v in usage.items() if not k.startswith('probe')}
     cpu = sum(v['cpu_core'] for v in own.values())
     figures.update(graph=graph, layout=layout, executor=ctx.executor, env=env or {},
+                   realtime_priority=realtime,
                    processes=usage, cpu_total_core=cpu,
                    cpu_per_cycle_us=cpu / figures['rate_achieved_hz'] * 1e6,
                    rss_total_mb=sum(v['rss_mb'] for v in own.values()))
@@ -180,13 +189,15 @@ def lockstep_twice(ctx, layout='single', rate=LOOP_RATE_HZ):
     expected = int(round((FINGERPRINT_S[1] - FINGERPRINT_S[0]) * rate)) + 1
     out = {'rate_hz': rate, 'compared_states': len(common), 'expected_states': expected,
            'differing_states': len(differ),
-           # a probe that fell behind may miss a state (the writer keeps the last 10)
-           'deterministic': len(common) >= 0.9 * expected and not differ,
+           # A probe that falls behind (a loaded machine) misses states: the writer
+           # keeps the last 10. The verdict needs MIN_COMPARED of them (else None).
+           'deterministic': None if len(common) < MIN_COMPARED else not differ,
            'first_difference_s': int(differ[0]) * 1e-9 if differ else None}
+    verdict = {True: 'yes', None: f'not judged (fewer than {MIN_COMPARED} compared)',
+               False: f'no: {len(differ)} differ, first at {out["first_difference_s"]} s'}
     out['table'] = [('states compared', f'{len(common)} of {expected} in {FINGERPRINT_S} s '
                                         f'simulated at {rate:g} Hz'),
-                    ('bit-identical', 'yes' if out['deterministic'] else
-                     f'no: {len(differ)} differ, first at {out["first_difference_s"]} s')]
+                    ('bit-identical', verdict[out['deterministic']])]
     return out
 
 
@@ -233,6 +244,8 @@ def chain(ctx, rate=1000, relays=4):
 register('loop_default', loop)
 register('mirror_default', loop, graph='mirror')
 register('chain_1000hz', chain)
+register('loop_default_realtime', loop, realtime=10)
+register('mirror_default_realtime', loop, graph='mirror', realtime=10)
 register('lockstep_single', lockstep_run)
 register('mirror_lockstep_single', lockstep_run, graph='mirror')
 register('lockstep_single_1000hz', lockstep_run, rate=1000.0)

@@ -66,6 +66,10 @@ PAIRS = [
      'on_time_fraction'),
     ('default launch, CPU total', 'loop_default', 'cpu_total_core', 'chain_1000hz',
      'cpu_total_core'),
+    ('default launch --realtime, on time', 'loop_default_realtime', 'on_time_fraction',
+     'mirror_default_realtime', 'on_time_fraction'),
+    ('default launch --realtime, CPU per cycle', 'loop_default_realtime', 'cpu_per_cycle_us',
+     'mirror_default_realtime', 'cpu_per_cycle_us'),
     ('one process, CPU per cycle', 'loop_single', 'cpu_per_cycle_us', 'mirror_single',
      'cpu_per_cycle_us'),
     ('one process, on time', 'loop_single', 'on_time_fraction', 'mirror_single',
@@ -100,6 +104,8 @@ PAIRS = [
 TARGETS = [
     ('default launch: >= 99 % of cycles on time', 'loop_default', 'on_time_fraction', 'value',
      lambda v: v >= 0.99),
+    ('default launch --realtime (SCHED_FIFO): >= 99 % of cycles on time',
+     'loop_default_realtime', 'on_time_fraction', 'value', lambda v: v >= 0.99),
     ('default launch: CPU <= 2 x four bare relays at 1 kHz (<= 1 core where they cost 0.5)',
      'loop_default', 'cpu_total_core', 'ratio', lambda r: r <= 2.0),
     ('default launch: CPU per cycle <= 1.2 x its bare mirror', 'loop_default',
@@ -172,6 +178,9 @@ def summarise(runs):
         keys = sorted({k for r in good for k in r})
         out[name] = {k: figure_summary(vals)
                      for k in keys for vals in [[r[k] for r in good if k in r]] if vals}
+        loads = [r['load_before_after'][1][0] for r in reps if r.get('load_before_after')]
+        if loads:
+            out[name]['load_1min'] = figure_summary(loads)
         prints = [r['fingerprint'] for r in reps if r.get('fingerprint')]
         if len(prints) >= 2:
             common = set.intersection(*(set(p) for p in prints))
@@ -194,7 +203,7 @@ def pairs(summary):
             continue
         rows.append({'label': label, 'benchmark': name, 'key': key, 'value': v,
                      'range': summary.get(name, {}).get(key), 'yardstick': f'{yard}.{yard_key}',
-                     'yardstick_value': y,
+                     'yardstick_value': y, 'load_1min': median(summary, name, 'load_1min'),
                      'ratio': v / y if v is not None and y not in (None, 0) else None})
     return rows
 
@@ -255,7 +264,8 @@ def run_subprocess(name, args):
 
 
 def print_run(name, rep, figures):
-    print(f'\n== {name} (rep {rep + 1})', flush=True)
+    before, after = figures.get('load_before_after', (None, None))
+    print(f'\n== {name} (rep {rep + 1}; load {before} -> {after})', flush=True)
     for label, value in figures.get('table', [('error', figures.get('error'))]):
         print(f'   {label:34s} {value}', flush=True)
 
@@ -267,7 +277,8 @@ def print_summary(pair_rows, targets):
         extent = '' if not span or span['n'] < 2 else \
             f' ({fmt(span["min"], 3)}..{fmt(span["max"], 3)}, n={span["n"]})'
         print(f'   {r["label"]:44s} {fmt(r["value"], 3)}{extent}  |  {r["yardstick"]} '
-              f'{fmt(r["yardstick_value"], 3)}  ->  ratio {fmt(r["ratio"], 2)}')
+              f'{fmt(r["yardstick_value"], 3)}  ->  ratio {fmt(r["ratio"], 2)}'
+              f'  (load {fmt(r["load_1min"], 1)})')
     print('\n== targets')
     for t in targets:
         mark = {True: 'met    ', False: 'NOT MET', None: 'not run'}[t['met']]
@@ -328,9 +339,10 @@ def main(argv=None):
     started = time.monotonic()
     for rep in range(args.reps):
         for name in names:
-            t0 = time.monotonic()
+            t0, load = time.monotonic(), machine_state()['loadavg_1_5_15']
             figures = run_subprocess(name, args)
             figures['wall_s'] = round(time.monotonic() - t0, 1)
+            figures['load_before_after'] = [load, machine_state()['loadavg_1_5_15']]
             runs[name].append(figures)
             print_run(name, rep, figures)
     meta['after'] = machine_state()

@@ -30,7 +30,7 @@ EXECUTOR_ENV = 'VSA_ARM_EXECUTOR'
 def make_executor(context=None, kind=None):
     """The executor the suite runs on.
 
-    EventsExecutor by default (measured ~5x cheaper per callback than the
+    EventsExecutor by default (much cheaper per callback than the
     SingleThreadedExecutor on this rclpy); ``VSA_ARM_EXECUTOR=single`` or a
     missing rclpy.experimental falls back. Never the MultiThreadedExecutor
     (rclpy#1452: it collapses to ~15 Hz with a timer plus a subscription).
@@ -68,8 +68,8 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
 
     def on_shutdown():
         stop.append('context shut down')
-    # The loop checks this flag, not context.ok() (3 us per event, at ~13 000
-    # events/s in the single-process suite). The context keeps a weak reference.
+    # The loop checks this flag, not context.ok() (a lock and a call per event,
+    # thousands of events a second). The context keeps a weak reference.
     context.on_shutdown(on_shutdown)
     nodes = []
     executor = None
@@ -149,8 +149,7 @@ def latest_value_qos(depth=1) -> QoSProfile:
     ACKNACK: Fast DDS piggybacks a HEARTBEAT on every sample once the writer's
     history is full, which it always is at steady state. That is a second
     message per sample and reader, to protect a sample that is stale before a
-    resend could arrive. Measured on the 6-process loop (polled inputs, 10 s runs):
-    0.89 -> 0.79 core at 500 Hz, 1.44 -> 1.27 cores at 1 kHz.
+    resend could arrive (figures: docs/benchmarks.md).
     """
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
 
@@ -161,13 +160,12 @@ class PolledInputs:
     on each message.
 
     For latest-value inputs that a timer or another callback consumes: the
-    executor's dispatch of one message costs ~45 us of CPU (rclpy's
-    EventsExecutor looks up eight attributes, takes, calls; the thread wakes
-    for it), while ``take_polled`` takes what is waiting at the moment of use
-    (2.5 us when nothing is). The subscription stays on the node (the graph
-    and ``destroy_node`` see it); only ``Node.subscriptions``, which every
-    rclpy executor reads, leaves it out. Measured on the 6-process loop at
-    500 Hz, reliable inputs: 1.05 -> 0.89 core.
+    executor's dispatch of a message costs far more than the callback's work
+    (rclpy's EventsExecutor looks up eight attributes, takes, calls; the
+    thread wakes for it), while ``take_polled`` takes what is waiting at the
+    moment of use, cheaply when nothing is. The subscription stays on the
+    node (the graph and ``destroy_node`` see it); only ``Node.subscriptions``,
+    which every rclpy executor reads, leaves it out.
     """
 
     def __init__(self, *args, **kwargs):
@@ -221,7 +219,7 @@ class Listeners:
     """How many subscriptions a publisher has, kept up to date by its matched event.
 
     For outputs published only while someone listens (diagnostics at the loop
-    rate): reading ``count`` is free, get_subscription_count() costs ~2 us.
+    rate): reading ``count`` is free, get_subscription_count() is a call into rcl.
     """
 
     def __init__(self):

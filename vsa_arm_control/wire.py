@@ -1,15 +1,15 @@
 """sensor_msgs/JointState on the wire (CDR), without rclpy message objects (pure).
 
-Why: rclpy turns every taken JointState into a Python message object
-(~31 us on this machine) and every published one back (~23 us with its
-construction), while the control loop moves about 20 of them per cycle.
-The suite's hot paths therefore subscribe with ``raw=True`` and publish
-bytes: ``decode_joint_state`` reads the serialized message in ~3 us and a
-``JointStateEncoder`` for a fixed name list writes one in ~2 us. The bytes
-are the standard serialization of the standard type, so ``ros2 topic
-echo`` and any other subscriber see ordinary JointState messages.
-``benchmarks/run.py`` (``pure_costs``) measures both ways; rosbags'
-generic CDR codec took 21 us (decode) and 15 us (encode) here.
+Why: rclpy turns every taken JointState into a Python message object and
+every published one back, which costs several times the work a PID does
+with it, while the control loop moves about 20 of them per cycle. The
+suite's hot paths therefore subscribe with ``raw=True`` and publish bytes:
+``decode_joint_state`` reads the serialized message and a
+``JointStateEncoder`` for a fixed name list writes one, each a struct call.
+The bytes are the standard serialization of the standard type, so ``ros2
+topic echo`` and any other subscriber see ordinary JointState messages.
+``benchmarks/run.py`` (``pure_costs``) measures both ways against rclpy
+(figures: docs/benchmarks.md).
 
 Format: plain CDR (XCDR1), as rmw_fastrtps writes it: a 4-byte encapsulation
 header (0x0001 = little endian, 0x0000 = big endian), then the fields, each

@@ -222,7 +222,7 @@ class JointSimNode(PolledInputs, Node):
         self.pub_motors.publish(
             self._motor_states_out.encode(sec, nanosec, x[4:8], x[8:12], core.applied))
         # The loop needs only the two states above; each diagnostic output costs a
-        # message build + serialisation (~40 us), so it goes out only while listened to.
+        # message build + serialisation, so it goes out only while listened to.
         for (pub, listeners), values, label, wanted in (
                 (self.pub_stiffness, out.stiffness, 'joints', True),
                 (self.pub_tension, out.tension, 'motors', True),
