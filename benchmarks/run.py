@@ -100,7 +100,8 @@ PAIRS = [
      'bridge_echo_yardstick', 'cpu_master_core'),
 ]
 
-# (target, benchmark, key, 'ratio' to the PAIRS yardstick or 'value', test)
+# (target, benchmark, key, how, test): how is 'ratio' (to the PAIRS yardstick), 'value'
+# (the median over the repetitions) or 'worst' (the largest: a thing that must never happen)
 TARGETS = [
     ('default launch: >= 99 % of cycles on time', 'loop_default', 'on_time_fraction', 'value',
      lambda v: v >= 0.99),
@@ -126,8 +127,8 @@ TARGETS = [
      lambda v: v <= 1.0),
     ('vsa_arm_launch holding position <= 3 s after it starts', 'startup', 'launch_holding_s',
      'value', lambda v: v <= 3.0),
-    ('a CLI starting does not make the arm go limp (no zero-torque step)', 'starvation_cli',
-     'zero_torque_steps', 'value', lambda v: v == 0),
+    ('a CLI starting does not make the arm go limp (no zero-torque step in any repetition)',
+     'starvation_cli', 'zero_torque_steps', 'worst', lambda v: v == 0),
     ('motor_pid adds <= 30 % to a relay hop (p50)', 'latency_pid', 'node_p50_us', 'ratio',
      lambda r: r <= 1.3),
     ('decoupler adds <= 30 % to a relay hop (p50)', 'latency_decoupler', 'node_p50_us', 'ratio',
@@ -195,16 +196,32 @@ def median(summary, name, key):
     return None if entry is None else entry['median']
 
 
-def pairs(summary):
+def paired_ratios(runs, name, key, yard, yard_key):
+    """figure / yardstick of each repetition that has both (interleaved runs: the
+    yardstick ran right beside the figure, under the same load)."""
+    out = []
+    for a, b in zip(runs.get(name, []), runs.get(yard, [])):
+        v, y = flatten(a).get(key), flatten(b).get(yard_key)
+        if 'error' not in a and 'error' not in b and v is not None and y:
+            out.append(v / y)
+    return out
+
+
+def pairs(summary, runs):
+    """Each figure beside its yardstick; the ratio is the median of the per-repetition
+    ratios (the ratio of the medians, where they differ in count, when there are none)."""
     rows = []
     for label, name, key, yard, yard_key in PAIRS:
         v, y = median(summary, name, key), median(summary, yard, yard_key)
         if v is None and y is None:
             continue
+        per_rep = paired_ratios(runs, name, key, yard, yard_key)
+        of_medians = v / y if v is not None and y not in (None, 0) else None
         rows.append({'label': label, 'benchmark': name, 'key': key, 'value': v,
                      'range': summary.get(name, {}).get(key), 'yardstick': f'{yard}.{yard_key}',
                      'yardstick_value': y, 'load_1min': median(summary, name, 'load_1min'),
-                     'ratio': v / y if v is not None and y not in (None, 0) else None})
+                     'ratios_per_rep': per_rep, 'ratio_of_medians': of_medians,
+                     'ratio': statistics.median(per_rep) if per_rep else of_medians})
     return rows
 
 
@@ -212,7 +229,9 @@ def judge(summary, pair_rows):
     ratios = {(r['benchmark'], r['key']): r['ratio'] for r in pair_rows}
     out = []
     for text, name, key, kind, test in TARGETS:
-        value = ratios.get((name, key)) if kind == 'ratio' else median(summary, name, key)
+        entry = summary.get(name, {}).get(key)
+        value = ratios.get((name, key)) if kind == 'ratio' else \
+            None if entry is None else entry['max'] if kind == 'worst' else entry['median']
         out.append({'target': text, 'benchmark': name, 'key': key, 'kind': kind,
                     'value': value, 'met': None if value is None else bool(test(value))})
     return out
@@ -276,8 +295,10 @@ def print_summary(pair_rows, targets):
         span = r['range']
         extent = '' if not span or span['n'] < 2 else \
             f' ({fmt(span["min"], 3)}..{fmt(span["max"], 3)}, n={span["n"]})'
+        reps = '' if len(r['ratios_per_rep']) < 2 else \
+            f' [{", ".join(fmt(x, 2) for x in r["ratios_per_rep"])}]'
         print(f'   {r["label"]:44s} {fmt(r["value"], 3)}{extent}  |  {r["yardstick"]} '
-              f'{fmt(r["yardstick_value"], 3)}  ->  ratio {fmt(r["ratio"], 2)}'
+              f'{fmt(r["yardstick_value"], 3)}  ->  ratio {fmt(r["ratio"], 2)}{reps}'
               f'  (load {fmt(r["load_1min"], 1)})')
     print('\n== targets')
     for t in targets:
@@ -348,7 +369,7 @@ def main(argv=None):
     meta['after'] = machine_state()
     meta['total_wall_s'] = round(time.monotonic() - started, 1)
     summary = summarise(runs)
-    pair_rows = pairs(summary)
+    pair_rows = pairs(summary, runs)
     targets = judge(summary, pair_rows)
     print_summary(pair_rows, targets)
     print(f'\nload before {meta["before"]["loadavg_1_5_15"]}, after '
