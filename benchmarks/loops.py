@@ -25,13 +25,17 @@ from harness import fmt, node_proc_argv, period_stats, raw_recorder, recorder, r
     summary_us
 from sensor_msgs.msg import JointState
 from vsa_arm_bringup.suite import group_command, lockstep, process_groups, suite
+from vsa_arm_bringup.supervise import set_realtime
 from vsa_arm_control.config import NAMESPACE
 from vsa_arm_control.model import JOINTS, MOTORS
 from vsa_arm_control.rates import LOOP_RATE_HZ
 from vsa_arm_control.ros_common import joint_state
 from vsa_arm_control.wire import decode_joint_state
 
-FINGERPRINT_S = (4.0, 6.0)     # s of simulated time whose joint_states are compared
+# s of simulated time whose joint_states are compared: late enough that the probe has
+# discovered the plant (up to ~3 s wall) before the window starts, whatever the speed
+FINGERPRINT_S = (10.0, 12.0)
+MIN_COMPARED = 100     # states compared at least, for a verdict on determinism
 
 
 def rate_overrides(rate):
@@ -64,18 +68,24 @@ def mirror_processes(layout, rate, lockstep_mode=False):
             for label, names in groups.items()}
 
 
-def start(ctx, graph, layout, rate, lockstep_mode=False, env=None):
+def start(ctx, graph, layout, rate, lockstep_mode=False, env=None, realtime=None):
+    """The graph's processes, started; ``realtime``: each under SCHED_FIFO at that
+    priority, as ``vsa_arm_launch --realtime`` runs them (needs root)."""
     procs = ctx.children()
     table = suite_processes(ctx, layout, rate, lockstep_mode) if graph == 'suite' else \
         mirror_processes(layout, rate, lockstep_mode)
     for label, argv in table.items():
-        procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor, **(env or {})})
+        proc = procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor, **(env or {})})
+        if realtime is not None:
+            refused = set_realtime(proc.pid, realtime)
+            if refused:
+                raise RuntimeError(f'SCHED_FIFO refused: {refused}')
     return procs
 
 
-def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None):
+def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None, realtime=None):
     """decoupler -> 4 PIDs -> joint_sim -> back, free-running (or its mirror)."""
-    procs = start(ctx, graph, layout, rate, env=env)
+    procs = start(ctx, graph, layout, rate, env=env, realtime=realtime)
     ros = ctx.ros()
     probe = ros.node('bench_probe')
     states = recorder(probe, JointState, 'motor_states')
@@ -103,6 +113,7 @@ def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None):
     own = {k: v for k, v in usage.items() if not k.startswith('probe')}
     cpu = sum(v['cpu_core'] for v in own.values())
     figures.update(graph=graph, layout=layout, executor=ctx.executor, env=env or {},
+                   realtime_priority=realtime,
                    processes=usage, cpu_total_core=cpu,
                    cpu_per_cycle_us=cpu / figures['rate_achieved_hz'] * 1e6,
                    rss_total_mb=sum(v['rss_mb'] for v in own.values()))
@@ -119,18 +130,24 @@ def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None):
     return figures
 
 
-def lockstep_run(ctx, graph='suite', layout='single', rate=LOOP_RATE_HZ):
-    """The loop on the simulator's clock, as fast as it goes (or its mirror)."""
-    overrides = {'joint_sim': {'initial.joint_positions': [0.3, -0.2]}}  # off equilibrium
+def start_lockstep(ctx, graph, layout, rate):
+    """The lockstep graph's processes, started (the arm off its equilibrium, so it moves)."""
+    overrides = {'joint_sim': {'initial.joint_positions': [0.3, -0.2]}}
     procs = ctx.children()
     table = suite_processes(ctx, layout, rate, True, overrides) if graph == 'suite' else \
         mirror_processes(layout, rate, True)
     for label, argv in table.items():
         procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor})
-    ros = ctx.ros()
+    return procs
+
+
+def lockstep_run(ctx, graph='suite', layout='single', rate=LOOP_RATE_HZ):
+    """The loop on the simulator's clock, as fast as it goes (or its mirror)."""
+    ros = ctx.ros()          # the probe first: it must see the states from the start
     probe = ros.node('bench_probe')
     rows = raw_recorder(probe, JointState, 'joint_states', depth=10000)
     every = raw_recorder(probe, JointState, 'joint_states', depth=10000)   # never cleared
+    procs = start_lockstep(ctx, graph, layout, rate)
     if not ros.spin_until(lambda: len(rows) > 50, 60.0):
         procs.check_alive()
         raise RuntimeError(f'no lockstep progress within 60 s (logs {ctx.log_dir})')
@@ -152,6 +169,35 @@ def lockstep_run(ctx, graph='suite', layout='single', rate=LOOP_RATE_HZ):
     if 'fingerprint' in out:
         out['table'].append(('fingerprint states', f'{len(out["fingerprint"])} in '
                                                    f'{FINGERPRINT_S} s simulated'))
+    return out
+
+
+def lockstep_twice(ctx, layout='single', rate=LOOP_RATE_HZ):
+    """Determinism: two fresh lockstep runs, their joint_states compared to the bit."""
+    prints = []
+    for _ in range(2):
+        ros = ctx.ros()
+        rows = raw_recorder(ros.node('bench_probe'), JointState, 'joint_states', depth=10000)
+        procs = start_lockstep(ctx, 'suite', layout, rate)
+        prints.append(fingerprint(ros, rows))
+        procs.check_alive()
+        procs.stop()
+        ros.close()
+    a, b = prints
+    common = sorted(set(a) & set(b), key=int)
+    differ = [s for s in common if a[s] != b[s]]
+    expected = int(round((FINGERPRINT_S[1] - FINGERPRINT_S[0]) * rate)) + 1
+    out = {'rate_hz': rate, 'compared_states': len(common), 'expected_states': expected,
+           'differing_states': len(differ),
+           # A probe that falls behind (a loaded machine) misses states: the writer
+           # keeps the last 10. The verdict needs MIN_COMPARED of them (else None).
+           'deterministic': None if len(common) < MIN_COMPARED else not differ,
+           'first_difference_s': int(differ[0]) * 1e-9 if differ else None}
+    verdict = {True: 'yes', None: f'not judged (fewer than {MIN_COMPARED} compared)',
+               False: f'no: {len(differ)} differ, first at {out["first_difference_s"]} s'}
+    out['table'] = [('states compared', f'{len(common)} of {expected} in {FINGERPRINT_S} s '
+                                        f'simulated at {rate:g} Hz'),
+                    ('bit-identical', verdict[out['deterministic']])]
     return out
 
 
@@ -198,15 +244,19 @@ def chain(ctx, rate=1000, relays=4):
 register('loop_default', loop)
 register('mirror_default', loop, graph='mirror')
 register('chain_1000hz', chain)
+register('loop_default_realtime', loop, realtime=10)
+register('mirror_default_realtime', loop, graph='mirror', realtime=10)
 register('lockstep_single', lockstep_run)
 register('mirror_lockstep_single', lockstep_run, graph='mirror')
+register('lockstep_single_1000hz', lockstep_run, rate=1000.0)
+register('mirror_lockstep_single_1000hz', lockstep_run, graph='mirror', rate=1000.0)
+register('lockstep_deterministic', lockstep_twice)
 register('loop_single', loop, layout='single')
 register('mirror_single', loop, graph='mirror', layout='single')
 register('loop_per_node', loop, quick=False, layout='per-node')
 register('mirror_per_node', loop, quick=False, graph='mirror', layout='per-node')
 register('loop_default_1000hz', loop, quick=False, rate=1000.0)
 register('mirror_default_1000hz', loop, quick=False, graph='mirror', rate=1000.0)
-register('lockstep_single_1000hz', lockstep_run, quick=False, rate=1000.0)
 register('lockstep_two', lockstep_run, quick=False, layout='two')
 _XML = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds')
 for _tag, _env in (('shm', {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}),

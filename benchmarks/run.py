@@ -17,6 +17,7 @@ yardstick (a bare rclpy mirror of the same graph, four bare relays, a bare
 node's start), the ratios, and the targets, judged as ratios wherever an
 absolute figure would depend on the machine. One JSON holds everything:
 meta (command, machine, load before and after), every run, the summary.
+The exit status is 1 when a target is not met or a benchmark failed.
 
 Benchmarks live in loops.py, latency.py, startup.py and simcost.py
 (``register(name, fn, quick=...)``, harness.py); what each figure means:
@@ -65,6 +66,10 @@ PAIRS = [
      'on_time_fraction'),
     ('default launch, CPU total', 'loop_default', 'cpu_total_core', 'chain_1000hz',
      'cpu_total_core'),
+    ('default launch --realtime, on time', 'loop_default_realtime', 'on_time_fraction',
+     'mirror_default_realtime', 'on_time_fraction'),
+    ('default launch --realtime, CPU per cycle', 'loop_default_realtime', 'cpu_per_cycle_us',
+     'mirror_default_realtime', 'cpu_per_cycle_us'),
     ('one process, CPU per cycle', 'loop_single', 'cpu_per_cycle_us', 'mirror_single',
      'cpu_per_cycle_us'),
     ('one process, on time', 'loop_single', 'on_time_fraction', 'mirror_single',
@@ -75,6 +80,10 @@ PAIRS = [
      'mirror_default_1000hz', 'cpu_per_cycle_us'),
     ('lockstep one process, real-time factor', 'lockstep_single', 'real_time_factor',
      'mirror_lockstep_single', 'real_time_factor'),
+    ('lockstep one process at 1 kHz, real-time factor', 'lockstep_single_1000hz',
+     'real_time_factor', 'mirror_lockstep_single_1000hz', 'real_time_factor'),
+    ('lockstep one process at 1 kHz, CPU per step', 'lockstep_single_1000hz',
+     'cpu_per_step_us', 'mirror_lockstep_single_1000hz', 'cpu_per_step_us'),
     ('lockstep, real-time factor vs the pure loop', 'lockstep_single', 'real_time_factor',
      'pure_loop', 'real_time_factor'),
     ('plant process start', 'startup', 'plant_s', 'startup', 'bare_s'),
@@ -91,26 +100,35 @@ PAIRS = [
      'cpu_bridge_us_per_cycle', 'bridge_echo_yardstick', 'cpu_master_us_per_cycle'),
 ]
 
-# (target, benchmark, key, 'ratio' to the PAIRS yardstick or 'value', test)
+# (target, benchmark, key, how, test): how is 'ratio' (to the PAIRS yardstick), 'value'
+# (the median over the repetitions) or 'worst' (the largest: a thing that must never happen)
 TARGETS = [
     ('default launch: >= 99 % of cycles on time', 'loop_default', 'on_time_fraction', 'value',
      lambda v: v >= 0.99),
+    ('default launch --realtime (SCHED_FIFO): >= 99 % of cycles on time',
+     'loop_default_realtime', 'on_time_fraction', 'value', lambda v: v >= 0.99),
     ('default launch: CPU <= 2 x four bare relays at 1 kHz (<= 1 core where they cost 0.5)',
      'loop_default', 'cpu_total_core', 'ratio', lambda r: r <= 2.0),
     ('default launch: CPU per cycle <= 1.2 x its bare mirror', 'loop_default',
      'cpu_per_cycle_us', 'ratio', lambda r: r <= 1.2),
-    ('lockstep, one process: >= 3 x real time at the loop rate', 'lockstep_single',
-     'real_time_factor', 'value', lambda v: v >= 3.0),
-    ('lockstep, one process: deterministic (repetitions identical to the bit)',
-     'lockstep_single', 'deterministic', 'value', lambda v: v is True),
+    ('one process: CPU per cycle <= 1.2 x its bare mirror', 'loop_single',
+     'cpu_per_cycle_us', 'ratio', lambda r: r <= 1.2),
+    ('lockstep, one process: >= 3 x real time with the loop at 1 kHz',
+     'lockstep_single_1000hz', 'real_time_factor', 'value', lambda v: v >= 3.0),
+    ('lockstep, one process: >= 3 x real time at the default loop rate (500 Hz)',
+     'lockstep_single', 'real_time_factor', 'value', lambda v: v >= 3.0),
+    ('lockstep, one process: deterministic (two runs identical to the bit)',
+     'lockstep_deterministic', 'deterministic', 'value', lambda v: v is True),
+    ('lockstep, one process: deterministic across the repetitions', 'lockstep_single',
+     'deterministic', 'value', lambda v: v is True),
     ('each process ready <= 1 s after it starts (plant)', 'startup', 'plant_s', 'value',
      lambda v: v <= 1.0),
     ('each process ready <= 1 s after it starts (control)', 'startup', 'control_s', 'value',
      lambda v: v <= 1.0),
     ('vsa_arm_launch holding position <= 3 s after it starts', 'startup', 'launch_holding_s',
      'value', lambda v: v <= 3.0),
-    ('a CLI starting does not make the arm go limp (no zero-torque step)', 'starvation_cli',
-     'zero_torque_steps', 'value', lambda v: v == 0),
+    ('a CLI starting does not make the arm go limp (no zero-torque step in any repetition)',
+     'starvation_cli', 'zero_torque_steps', 'worst', lambda v: v == 0),
     ('motor_pid adds <= 30 % to a relay hop (p50)', 'latency_pid', 'node_p50_us', 'ratio',
      lambda r: r <= 1.3),
     ('decoupler adds <= 30 % to a relay hop (p50)', 'latency_decoupler', 'node_p50_us', 'ratio',
@@ -137,9 +155,19 @@ def flatten(figures):
             continue
         if isinstance(value, dict):
             out.update({f'{key}_{k}': v for k, v in flatten(value).items()})
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        elif isinstance(value, (int, float)):
             out[key] = value
     return out
+
+
+def figure_summary(values):
+    """Median, min, max and count of one figure over the repetitions (a flag: all of
+    them must hold)."""
+    if all(isinstance(v, bool) for v in values):
+        return {'median': all(values), 'min': min(values), 'max': max(values),
+                'n': len(values)}
+    return {'median': statistics.median(values), 'min': min(values), 'max': max(values),
+            'n': len(values)}
 
 
 def summarise(runs):
@@ -149,9 +177,11 @@ def summarise(runs):
     for name, reps in runs.items():
         good = [flatten(r) for r in reps if 'error' not in r]
         keys = sorted({k for r in good for k in r})
-        out[name] = {k: {'median': statistics.median(vals), 'min': min(vals), 'max': max(vals),
-                         'n': len(vals)}
+        out[name] = {k: figure_summary(vals)
                      for k in keys for vals in [[r[k] for r in good if k in r]] if vals}
+        loads = [r['load_before_after'][1][0] for r in reps if r.get('load_before_after')]
+        if loads:
+            out[name]['load_1min'] = figure_summary(loads)
         prints = [r['fingerprint'] for r in reps if r.get('fingerprint')]
         if len(prints) >= 2:
             common = set.intersection(*(set(p) for p in prints))
@@ -166,16 +196,32 @@ def median(summary, name, key):
     return None if entry is None else entry['median']
 
 
-def pairs(summary):
+def paired_ratios(runs, name, key, yard, yard_key):
+    """figure / yardstick of each repetition that has both (interleaved runs: the
+    yardstick ran right beside the figure, under the same load)."""
+    out = []
+    for a, b in zip(runs.get(name, []), runs.get(yard, [])):
+        v, y = flatten(a).get(key), flatten(b).get(yard_key)
+        if 'error' not in a and 'error' not in b and v is not None and y:
+            out.append(v / y)
+    return out
+
+
+def pairs(summary, runs):
+    """Each figure beside its yardstick; the ratio is the median of the per-repetition
+    ratios (the ratio of the medians, where they differ in count, when there are none)."""
     rows = []
     for label, name, key, yard, yard_key in PAIRS:
         v, y = median(summary, name, key), median(summary, yard, yard_key)
         if v is None and y is None:
             continue
+        per_rep = paired_ratios(runs, name, key, yard, yard_key)
+        of_medians = v / y if v is not None and y not in (None, 0) else None
         rows.append({'label': label, 'benchmark': name, 'key': key, 'value': v,
                      'range': summary.get(name, {}).get(key), 'yardstick': f'{yard}.{yard_key}',
-                     'yardstick_value': y,
-                     'ratio': v / y if v is not None and y not in (None, 0) else None})
+                     'yardstick_value': y, 'load_1min': median(summary, name, 'load_1min'),
+                     'ratios_per_rep': per_rep, 'ratio_of_medians': of_medians,
+                     'ratio': statistics.median(per_rep) if per_rep else of_medians})
     return rows
 
 
@@ -183,7 +229,9 @@ def judge(summary, pair_rows):
     ratios = {(r['benchmark'], r['key']): r['ratio'] for r in pair_rows}
     out = []
     for text, name, key, kind, test in TARGETS:
-        value = ratios.get((name, key)) if kind == 'ratio' else median(summary, name, key)
+        entry = summary.get(name, {}).get(key)
+        value = ratios.get((name, key)) if kind == 'ratio' else \
+            None if entry is None else entry['max'] if kind == 'worst' else entry['median']
         out.append({'target': text, 'benchmark': name, 'key': key, 'kind': kind,
                     'value': value, 'met': None if value is None else bool(test(value))})
     return out
@@ -235,7 +283,8 @@ def run_subprocess(name, args):
 
 
 def print_run(name, rep, figures):
-    print(f'\n== {name} (rep {rep + 1})', flush=True)
+    before, after = figures.get('load_before_after', (None, None))
+    print(f'\n== {name} (rep {rep + 1}; load {before} -> {after})', flush=True)
     for label, value in figures.get('table', [('error', figures.get('error'))]):
         print(f'   {label:34s} {value}', flush=True)
 
@@ -246,12 +295,16 @@ def print_summary(pair_rows, targets):
         span = r['range']
         extent = '' if not span or span['n'] < 2 else \
             f' ({fmt(span["min"], 3)}..{fmt(span["max"], 3)}, n={span["n"]})'
+        reps = '' if len(r['ratios_per_rep']) < 2 else \
+            f' [{", ".join(fmt(x, 2) for x in r["ratios_per_rep"])}]'
         print(f'   {r["label"]:44s} {fmt(r["value"], 3)}{extent}  |  {r["yardstick"]} '
-              f'{fmt(r["yardstick_value"], 3)}  ->  ratio {fmt(r["ratio"], 2)}')
+              f'{fmt(r["yardstick_value"], 3)}  ->  ratio {fmt(r["ratio"], 2)}{reps}'
+              f'  (load {fmt(r["load_1min"], 1)})')
     print('\n== targets')
     for t in targets:
         mark = {True: 'met    ', False: 'NOT MET', None: 'not run'}[t['met']]
-        value = '' if t['value'] is None else f' ({t["kind"]} {t["value"]:.3g})'
+        value = '' if t['value'] is None else f' ({t["kind"]} {t["value"]:.3g})' \
+            if not isinstance(t['value'], bool) else f' ({t["value"]})'
         print(f'   [{mark}] {t["target"]}{value}')
 
 
@@ -284,7 +337,7 @@ def main(argv=None):
     if args.list:
         for name, (fn, kwargs, quick) in BENCHMARKS.items():
             extra = ', '.join(f'{k}={v}' for k, v in kwargs.items())
-            doc = (fn.__doc__ or '').strip().split('\n')[0]
+            doc = ' '.join((fn.__doc__ or '').strip().split('\n\n')[0].split())
             print(f'{name:26s} {"" if quick else "(--full) "}{doc}{" [" + extra + "]" if extra else ""}')
         return 0
     if args.one:
@@ -307,15 +360,16 @@ def main(argv=None):
     started = time.monotonic()
     for rep in range(args.reps):
         for name in names:
-            t0 = time.monotonic()
+            t0, load = time.monotonic(), machine_state()['loadavg_1_5_15']
             figures = run_subprocess(name, args)
             figures['wall_s'] = round(time.monotonic() - t0, 1)
+            figures['load_before_after'] = [load, machine_state()['loadavg_1_5_15']]
             runs[name].append(figures)
             print_run(name, rep, figures)
     meta['after'] = machine_state()
     meta['total_wall_s'] = round(time.monotonic() - started, 1)
     summary = summarise(runs)
-    pair_rows = pairs(summary)
+    pair_rows = pairs(summary, runs)
     targets = judge(summary, pair_rows)
     print_summary(pair_rows, targets)
     print(f'\nload before {meta["before"]["loadavg_1_5_15"]}, after '
@@ -325,7 +379,13 @@ def main(argv=None):
             json.dump({'meta': meta, 'runs': runs, 'summary': summary, 'pairs': pair_rows,
                        'targets': targets}, f, indent=1, default=str)
         print(f'wrote {args.output}')
-    return 0
+    failed = [t['target'] for t in targets if t['met'] is False]
+    errors = [name for name, reps in runs.items() if any('error' in r for r in reps)]
+    if errors:
+        print(f'benchmark(s) with errors: {", ".join(errors)}')
+    if failed:
+        print(f'{len(failed)} target(s) NOT MET')
+    return 1 if failed or errors else 0
 
 
 if __name__ == '__main__':
