@@ -305,9 +305,11 @@ def test_writers_of_another_type_are_named_by_the_graph_check(bench, topic, read
     with RosHarness(domain_id=bench.arm.domain_id) as other:
         other.probe(name='type_probe').create_publisher(String, topic, 10)
         watch = bench.nodes[reader].writers
-        assert bench.arm.spin_until(lambda: 'another type' in (watch.check().get(topic) or ''),
-                                    10.0), watch.problems
-        assert '/vsa_arm/type_probe' in watch.problems[topic]
+
+        def named():      # while discovery is under way the graph may say _NODE_NAME_UNKNOWN_
+            problem = watch.check().get(topic) or ''
+            return 'another type' in problem and '/vsa_arm/type_probe' in problem
+        assert bench.arm.spin_until(named, 10.0), watch.problems
         assert bench.deviation() <= POSE_TOL
 
 
@@ -421,6 +423,10 @@ def test_every_bad_parameter_is_refused_naming_it_and_nothing_changes(bench):
         for name, kind, value in cases:        # one SetParameters call per value
             result = client.set_parameters(node, {name: value})[0]
             assert not result.successful, (node, name, kind, value)
+            if kind == 'wrong type':     # rclpy's own check, before the node's: names the type
+                assert result.reason.startswith('Wrong parameter type, expected'), \
+                    (node, name, result.reason)
+                continue
             assert name in result.reason or name.split('.')[-1] in result.reason, \
                 (node, name, kind, result.reason)
         after = client.get_parameters(node, names)
