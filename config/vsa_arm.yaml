@@ -74,7 +74,7 @@
       stiffness: 5.0                # N m/rad
     collision:                      # collision reflex on the external torque estimate (docs/faults.md)
       reaction: soften              # soften | hold | halt | none (report only)
-      threshold: [1.0, 0.5]         # N m (shoulder, elbow)
+      threshold: [2.5, 2.0]         # N m (shoulder, elbow); above an unmodelled 0.5 kg tip load
       debounce: 0.004               # s above the threshold before it counts
       release_time: 0.5             # s below half the threshold -> re-armed (0: decoupler/rearm only)
       observer_gain: 100.0          # 1/s, momentum observer: time constant 10 ms

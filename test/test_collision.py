@@ -91,7 +91,8 @@ def test_release_time_zero_rearms_on_request_only():
     ('halt', ((0.5, -0.2), (6.0, 4.0), True)),
 ])
 def test_reactions_turn_into_commands_until_rearmed(reaction, expected):
-    monitor = CollisionMonitor(CollisionConfig(debounce=0.0, reaction=reaction))
+    monitor = CollisionMonitor(CollisionConfig(threshold=(1.0, 0.5), debounce=0.0,
+                                               reaction=reaction))
     commands = ((0.5, -0.2), (6.0, 4.0), (3.3, 1.2))
     assert monitor.apply(*commands) == ((0.5, -0.2), (6.0, 4.0), False)     # armed: unchanged
     (_, event), = feed(monitor, [(0.0, 0.0), (0.0, 2.0)], q=(0.31, 0.07))
@@ -113,7 +114,7 @@ def test_clock_restart_restarts_the_timers():
     (CollisionConfig(threshold=(1.0,)), 'threshold'),
     (CollisionConfig(threshold=(1.0, -1.0)), 'threshold'),
     (CollisionConfig(threshold=(1.0, math.nan)), 'threshold'),
-    (CollisionConfig(release_threshold=(2.0, 0.1)), 'release_threshold'),
+    (CollisionConfig(release_threshold=(3.0, 0.1)), 'release_threshold'),   # above threshold
     (CollisionConfig(debounce=-0.001), 'debounce'),
     (CollisionConfig(release_time=math.inf), 'release_time'),
     (CollisionConfig(reaction='explode'), 'reaction'),

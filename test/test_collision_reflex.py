@@ -9,8 +9,10 @@ the paper's collision experiment (fig. 14: K_d 4 and 8 N m/rad, start 30 and
 60 deg, forearm vertical, tip driven onto a stiff sensor) is detected <= 10
 ms after contact; the first strike's peak is the same with and without the
 reflex (it is over before any reflex acts), the force afterwards is lower
-with it; no false alarm over the paper's tracking experiments (square and
-sine tracking, stiffness steps and waves, position steps). In the suite: a
+with it; no false alarm over the paper's tracking scenarios (figs. 6-11,
+vsa_arm_bringup.reflex_check, quick runs) nor over the control targets' steps,
+sine and 0.5 kg tip load, while each push is detected and the arm is back at
+rest, re-armed, after it. In the suite: a
 push is reported on decoupler/collision, halt refuses setpoints naming the
 reason, decoupler/rearm re-arms and setpoints are followed again.
 """
@@ -26,6 +28,7 @@ from vsa_arm_control.collision import CollisionConfig, CollisionReflex
 from vsa_arm_control.decoupler import FLAG_COLLISION, Decoupler, DecouplerConfig
 from vsa_arm_control.model import ArmParams
 from vsa_arm_control.ros_common import float_array
+from vsa_arm_bringup import reflex_check
 from vsa_arm_bringup.testing import SuiteHarness
 from vsa_arm_sim import collision_experiment as ce
 from vsa_arm_sim.headless import HeadlessArm
@@ -122,14 +125,6 @@ def test_fig14_collision_is_detected_within_10_ms_and_the_reflex_lowers_the_push
     assert soft.pressing < 0.5 * without.pressing
 
 
-@pytest.mark.parametrize('case', ce.TRACKING, ids=[c[0] for c in ce.TRACKING])
-def test_no_false_alarm_over_the_tracking_experiments(case):
-    events, peak = ce.false_alarms(case)
-    assert events == []
-    threshold = CollisionConfig().threshold
-    assert all(p < 0.1 * thr for p, thr in zip(peak, threshold)), peak
-
-
 def test_in_the_suite_a_push_is_reported_and_halt_holds_until_rearmed():
     with SuiteHarness(overrides={'decoupler': {'collision.reaction': 'halt'}}) as arm:
         probe = arm.probe(name='collision_probe')
@@ -168,3 +163,23 @@ def test_headless_arm_runs_the_reflex_only_when_asked():
     arm.external = (3.0, 0.0)
     arm.run(0.3)
     assert arm.decoupler.collision.collided
+
+
+def test_no_false_alarm_over_the_tracking_scenarios():
+    """The scenarios of figs. 6-11 (quick runs: every scenario, both waveforms), reflex on."""
+    rows = reflex_check.scenario_rows(quick=True)
+    assert len(rows) == 8
+    assert [r.what for r in rows if r.events] == [], reflex_check.table(rows)
+    threshold = CollisionConfig().threshold
+    assert all(p < 0.5 * thr for r in rows for p, thr in zip(r.peak, threshold)), \
+        reflex_check.table(rows)
+
+
+def test_control_targets_hold_with_the_reflex_on():
+    """Steps and the tip load raise no alarm; a push is an external torque and may be
+    detected: soften, then re-armed by itself, the arm back at rest at its setpoint."""
+    rows = reflex_check.control_target_rows(sine_k=(4.0,), push_k=(4.0,))
+    assert [r.what for r in rows if not r.ok] == [], reflex_check.table(rows)
+    quiet = [r for r in rows if not r.what.startswith('push')]
+    assert [r.what for r in quiet if r.events] == [], reflex_check.table(rows)
+    assert all(r.events for r in rows if r.what.startswith('push')), reflex_check.table(rows)

@@ -75,7 +75,7 @@ NO_REACTION = Reaction('none', None)
 class CollisionConfig:
     """Thresholds per joint (JOINTS order), timing and the reaction."""
 
-    threshold: tuple = (1.0, 0.5)      # N m, |tau_ext| above this is a collision
+    threshold: tuple = (2.5, 2.0)      # N m, |tau_ext| above this is a collision (docs/faults.md)
     release_threshold: tuple = None    # N m, "released" below this; None = half the threshold
     debounce: float = 0.004            # s the torque must stay above the threshold
     release_time: float = 0.5          # s below release_threshold to re-arm; 0 = on request only

@@ -23,13 +23,14 @@ from .headless import HeadlessArm
 @dataclass
 class Record:
     """A recorded response: time [s] from the input, q [rad], q_dot [rad/s] (n x 2),
-    least tendon tension [N] (n,), the stiffness used per joint [N m/rad]."""
+    least tendon tension [N] (n,), the stiffness used per joint [N m/rad], the arm it ran on."""
 
     t: np.ndarray
     q: np.ndarray
     dq: np.ndarray
     tension_min: np.ndarray
     stiffness_used: tuple
+    arm: object = None
 
 
 def _record(arm, seconds, before_step=None):
@@ -41,12 +42,13 @@ def _record(arm, seconds, before_step=None):
         rows.append((arm.time - t0, *arm.q, *arm.dq, min(arm.outputs.tension)))
     r = np.array(rows)
     used = tuple(s.stiffness_effective for s in arm.status)
-    return Record(r[:, 0], r[:, 1:3], r[:, 3:5], r[:, 5], used)
+    return Record(r[:, 0], r[:, 1:3], r[:, 3:5], r[:, 5], used, arm)
 
 
 def prepared(q, stiffness, settle=3.0, **arm_options):
-    """A HeadlessArm at rest at q [rad] with K_d = stiffness [N m/rad]."""
-    arm = HeadlessArm(**arm_options)
+    """A HeadlessArm at rest at q [rad] with K_d = stiffness [N m/rad] (``arm_class``: a
+    subclass of HeadlessArm to build instead)."""
+    arm = arm_options.pop('arm_class', HeadlessArm)(**arm_options)
     arm.set_stiffness(stiffness)
     arm.set_setpoint(q)
     arm.run(settle)

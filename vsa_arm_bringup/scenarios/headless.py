@@ -56,10 +56,11 @@ def apply(arm, command):
         arm.external = tuple(float(v) for v in command.external_torque)
 
 
-def run_headless(run, progress=None, bag=None) -> Trace:
+def run_headless(run, progress=None, bag=None, arm=None) -> Trace:
     """Replay ``run``; ``progress(seconds)`` is called as simulated time goes by, ``bag`` is a
-    HeadlessBag (or None). Returns the Trace from t = 0."""
-    arm = make_arm(run)
+    HeadlessBag (or None), ``arm`` a fresh arm set up for it (default make_arm's).
+    Returns the Trace from t = 0."""
+    arm = arm or make_arm(run)
     pending = run.timeline()
     pending.reverse()                         # pop() from the end = earliest first
     steps = int(round(run.total_time / arm.dt))
