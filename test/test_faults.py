@@ -23,13 +23,16 @@ motor_pid, estimator, joint_sim, with the read-only model) x {NaN, +inf,
 through the standard SetParameters service: each refused with a reason that
 names it; every value unchanged afterwards.
 
-The bridge's inputs: test_faults_bridge.py; signals and a second suite:
-test_faults_processes.py.
+The bridge's inputs: test_faults_bridge.py; signals: test_faults_processes.py;
+a second suite: test_launch.py. docs/faults.md states the case counts (checked
+here) and the input-range table (tools/range_docs.py --check).
 """
 
 from dataclasses import dataclass
 import math
-import time
+from pathlib import Path
+import subprocess
+import sys
 
 import pytest
 from rcl_interfaces.msg import Log
@@ -330,6 +333,7 @@ def test_second_writers_of_the_loop_topics_are_named(bench):
 def test_after_the_matrix_no_collision_and_every_topic_was_warned_about(bench):
     assert not bench.nodes['decoupler'].core.collision.collided
     assert bench.worst <= POSE_TOL
+    print(f'\nlargest pose deviation over the input cases: {bench.worst:.2e} rad')
     for spec in INPUTS:
         for node, _ in spec.readers:
             name = f'vsa_arm.{node}'
@@ -441,3 +445,20 @@ def _same(a, b):
         return [norm(x) for x in v] if isinstance(v, (list, tuple)) else (
             'nan' if isinstance(v, float) and math.isnan(v) else v)
     return {k: norm(v) for k, v in a.items()} == {k: norm(v) for k, v in b.items()}
+
+
+# --- the docs -------------------------------------------------------------------------
+
+DOC = Path(__file__).resolve().parents[1] / 'docs' / 'faults.md'
+
+
+def test_the_docs_state_this_matrix_and_the_current_ranges():
+    """docs/faults.md gives this module's case counts; its range table is what
+    tools/range_docs.py writes from the nodes' INPUT_RANGES."""
+    text = DOC.read_text(encoding='utf-8')
+    assert f'{len(CASES)} bad-input cases' in text
+    assert f'{len(PARAMETER_CASES)} bad-parameter cases' in text
+    tool = DOC.parents[1] / 'tools' / 'range_docs.py'
+    result = subprocess.run([sys.executable, str(tool), '--check'], capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr

@@ -1,0 +1,208 @@
+"""The fault matrix on processes (docs/faults.md): signals to each node's process.
+
+One suite for the module, launched as the user would (``vsa_arm_launch
+--process-per-node --on-exit restart``), holding the arm at POSE. For each
+node (decoupler, shoulder_m1_pid, estimator, joint_sim) and each fault:
+
+* SIGKILL, SIGTERM: the launcher names the node and how it ended ("was killed
+  by SIGKILL", "exited with code 0") and restarts it; no other process died
+  (their PIDs are unchanged); the node is back on the graph;
+* SIGSTOP then SIGCONT: while stopped, a node that reads it names the stalled
+  input on /diagnostics (joint_sim: the motor whose commands stopped; the PIDs
+  and the decoupler: joint_states / motor_states when the plant stops; the
+  PIDs: motor_setpoint when the decoupler stops) and no process died; after
+  SIGCONT the names clear.
+
+After every fault the arm comes back within 0.01 rad of the pose it held by
+itself (no new setpoint), except after a restart of the decoupler: its setpoint
+went with the process (it starts holding the measured pose at the params file's
+stiffness), so the setpoint and stiffness are sent again and followed. The second suite on one domain: test_launch.py (a second
+launcher refuses naming the first).
+"""
+
+import contextlib
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+
+from vsa_arm_bringup.client import ArmClient
+from vsa_arm_bringup.ros_client import ArmError
+from vsa_arm_bringup.suite import suite
+from vsa_arm_bringup.testing import reserved_domain
+
+WAIT = 60.0                     # s, bounds a failure only
+POSE = {'shoulder': 0.5, 'elbow': 0.2}
+STIFFNESS = (6.0, 4.0)          # N m/rad
+POSE_TOL = 0.01                 # rad
+NODES = [s.name for s in suite()]
+VICTIMS = ('decoupler', 'shoulder_m1_pid', 'estimator', 'joint_sim')
+FAULTS = ('SIGKILL', 'SIGTERM', 'SIGSTOP')
+# while a node is stopped: (reader, the stale input it names)
+STALLED_AS = {'shoulder_m1_pid': ('joint_sim', 'shoulder_m1'),
+              'joint_sim': ('decoupler', 'joint_states'),
+              'decoupler': ('shoulder_m2_pid', 'motor_setpoint')}
+ENDED_AS = {'SIGKILL': 'was killed by SIGKILL', 'SIGTERM': 'exited with code 0'}
+
+
+def node_pids(launcher):
+    """{node name: pid} of the launcher's per-node processes (from /proc)."""
+    out = {}
+    for entry in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                if int(f.read().rsplit(')', 1)[1].split()[1]) != launcher.pid:
+                    continue
+            with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                args = [a.decode() for a in f.read().split(b'\0') if a]
+        except (OSError, IndexError, ValueError):
+            continue
+        for a in args:
+            if '=' in a and a.split('=', 1)[0] in NODES:
+                out[a.split('=', 1)[0]] = int(entry)
+    return out
+
+
+class Launched:
+    def __init__(self, proc, arm, log):
+        self.proc, self.arm, self.log = proc, arm, log
+        self.diagnostics = arm.stream('/diagnostics', DiagnosticArray, keep=5000)
+
+    def log_text(self):
+        self.log.seek(0)
+        return self.log.read()
+
+    def stale(self, reader):
+        """The stale_inputs the newest report of ``reader`` names ('' if none)."""
+        name = f'/vsa_arm/{reader}'
+        for array in reversed(self.diagnostics):
+            for status in array.status:
+                if status.name == name:
+                    return {kv.key: kv.value for kv in status.values}.get('stale_inputs', '')
+        return ''
+
+    def pids(self):
+        return node_pids(self.proc)
+
+    def at_pose(self):
+        """The arm at POSE and STIFFNESS (sent again: a restarted decoupler starts without
+        them); returns the pose held [rad]."""
+        self.arm.wait_until_ready(WAIT)
+        # A restarted node's service may answer before its reply writer has matched this
+        # client's reader (the reply is lost): the set is idempotent, ask again.
+        for attempt in range(5):
+            try:
+                results = self.arm.set_stiffness(dict(zip(POSE, STIFFNESS)), timeout=5.0)
+                break
+            except ArmError:
+                if attempt == 4:
+                    raise
+        assert all(r.successful for r in results)
+        self.arm.send_setpoint(**POSE)
+        assert self.arm.wait_until_at(POSE, tol=0.005, stiffness=STIFFNESS, timeout=WAIT), \
+            self.arm.positions()
+        return self.arm.positions()
+
+    def back_at(self, pose, tol=POSE_TOL, hold=0.5):
+        """Spin until fresh joint_states (newer than 0.1 s: a dead plant's last message
+        does not count) put q within ``tol`` [rad] of ``pose`` for ``hold`` s."""
+        since = None
+
+        def there():
+            nonlocal since
+            age = self.arm.age('joint_states')
+            q = self.arm.positions()
+            ok = age is not None and age < 0.1 and all(abs(q[j] - pose[j]) <= tol for j in pose)
+            now = time.monotonic()
+            since = (since or now) if ok else None
+            return ok and now - since >= hold
+        return self.arm.spin_until(there, WAIT)
+
+    def up(self):
+        """Every node's process runs and every node is on the graph."""
+        return len(self.pids()) == len(NODES) and \
+            {f'/vsa_arm/{n}' for n in NODES} <= set(self.arm.node_names())
+
+
+@pytest.fixture(scope='module')
+def launched():
+    with contextlib.ExitStack() as stack:
+        domain_id = stack.enter_context(reserved_domain())
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+        log = stack.enter_context(tempfile.TemporaryFile('w+'))
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', '--process-per-node',
+             '--on-exit', 'restart', '--max-restarts', '20', '--discovery-wait', '0'],
+            env=env, stdout=subprocess.DEVNULL, stderr=log, text=True)
+        try:
+            arm = stack.enter_context(ArmClient(domain_id=domain_id, timeout=WAIT))
+            suite_ = Launched(proc, arm, log)
+            assert arm.spin_until(suite_.up, WAIT), arm.node_names()
+            yield suite_
+        finally:
+            for pid in node_pids(proc).values():       # none left stopped
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGCONT)
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=30.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+@pytest.mark.parametrize('fault', FAULTS)
+@pytest.mark.parametrize('victim', VICTIMS)
+def test_a_signal_to_a_node_is_named_survived_and_the_pose_comes_back(launched, victim,
+                                                                      fault):
+    arm = launched.arm
+    assert arm.spin_until(launched.up, WAIT)
+    held = launched.at_pose()
+    before = launched.pids()
+    log_before = len(launched.log_text())
+    pid = before[victim]
+    os.kill(pid, getattr(signal, fault))
+    sent, note = time.monotonic(), ''
+    if fault == 'SIGSTOP':
+        try:
+            if victim in STALLED_AS:
+                reader, name = STALLED_AS[victim]
+                assert arm.spin_until(lambda: name in launched.stale(reader).split(','),
+                                      WAIT), (reader, launched.stale(reader))
+                note = f'{reader} named {name} stale {time.monotonic() - sent:.3f} s after; '
+            else:                           # nothing reads the estimator in the loop
+                arm.spin_for(0.5)
+            assert launched.pids() == before, 'a process died or restarted'
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        if victim in STALLED_AS:
+            reader, name = STALLED_AS[victim]
+            assert arm.spin_until(lambda: name not in launched.stale(reader).split(','),
+                                  WAIT), launched.stale(reader)
+    else:
+        wanted = f'{victim} {ENDED_AS[fault]}; restart'
+        assert arm.spin_until(lambda: wanted in launched.log_text()[log_before:], WAIT), \
+            launched.log_text()[log_before:]
+        note = f'named by the launcher {time.monotonic() - sent:.3f} s after; '
+        assert arm.spin_until(lambda: launched.up() and launched.pids()[victim] != pid, WAIT)
+        after = launched.pids()
+        assert {n: p for n, p in after.items() if n != victim} == \
+            {n: p for n, p in before.items() if n != victim}, 'another process died'
+        arm.wait_until_ready(WAIT)
+    assert launched.proc.poll() is None
+    if victim == 'decoupler' and fault != 'SIGSTOP':
+        held = launched.at_pose()          # its setpoint went with it: sent again, followed
+    assert launched.back_at(held), \
+        (held, arm.positions(), launched.log_text()[log_before:][-3000:])
+    print(f'\n{victim} {fault}: {note}back within {POSE_TOL} rad '
+          f'{time.monotonic() - sent:.2f} s after the signal')
+
+
+def test_the_docs_state_the_process_case_count():
+    text = (Path(__file__).resolve().parents[1] / 'docs' / 'faults.md').read_text()
+    assert f'{len(VICTIMS) * len(FAULTS)} process faults' in text
