@@ -46,7 +46,7 @@ CASES = {
     'unknown names': (_setpoint([f'wrist_{i}' for i in range(4)], GOOD), 'unknown names'),
     'duplicate names': (_setpoint([MOTORS[0]] * 4, GOOD), 'repeated names'),
     'malformed bytes': (MALFORMED, 'malformed'),
-    'wrong type': (serialize_message(float_array([1.0, 2.0])), 'motor_setpoint rejected'),
+    'wrong type': (serialize_message(float_array([1.0, 2.0])), 'JointState:'),
 }
 
 

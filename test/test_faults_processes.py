@@ -42,8 +42,8 @@ POSE = {'shoulder': 0.5, 'elbow': 0.2}
 STIFFNESS = (6.0, 4.0)          # N m/rad
 POSE_TOL = 0.01                 # rad
 NODES = [s.name for s in suite()]
-VICTIMS = ('decoupler', 'shoulder_m1_pid', 'estimator', 'joint_sim')
-FAULTS = ('SIGKILL', 'SIGTERM', 'SIGSTOP')
+VICTIMS = ('shoulder_m1_pid', 'estimator', 'joint_sim', 'decoupler')
+FAULTS = ('SIGSTOP', 'SIGKILL', 'SIGTERM')
 # while a node is stopped: (reader, the stale input it names)
 STALLED_AS = {'shoulder_m1_pid': ('joint_sim', 'shoulder_m1'),
               'joint_sim': ('decoupler', 'joint_states'),
@@ -156,8 +156,7 @@ def launched():
                 proc.kill()
 
 
-@pytest.mark.parametrize('fault', FAULTS)
-@pytest.mark.parametrize('victim', VICTIMS)
+@pytest.mark.parametrize('victim, fault', [(v, f) for v in VICTIMS for f in FAULTS])
 def test_a_signal_to_a_node_is_named_survived_and_the_pose_comes_back(launched, victim,
                                                                       fault):
     arm = launched.arm

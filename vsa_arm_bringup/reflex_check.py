@@ -1,7 +1,7 @@
 """Does the collision reflex fire where it must not? (pure: headless arm, no rclpy)
 
 Replays, with the decoupler's collision reflex on (the default config,
-reaction ``soften``):
+reaction ``soften``, also for the scenarios, which run detection only):
 
 * the paper's tracking scenarios (vsa_arm_bringup.scenarios: position_tracking,
   stiffness_tracking, decoupled, stiffness_staircase, position_accuracy),
@@ -77,7 +77,9 @@ class WatchedArm(HeadlessArm):
 
 
 def _config(base, collision):
-    return base if collision is None else replace(base, collision=collision)
+    """The run's decoupler config with the reflex as the suite runs it (the scenarios
+    themselves run the paper's rig: detection only)."""
+    return replace(base, collision=collision or CollisionConfig())
 
 
 def scenario_rows(names=TRACKING_SCENARIOS, quick=False, collision: CollisionConfig = None):
