@@ -436,8 +436,7 @@ def test_every_bad_parameter_is_refused_naming_it_and_nothing_changes(bench):
         after = client.get_parameters(node, names)
         assert _same(after, before), node
     assert bench.deviation() <= POSE_TOL
-    print(f'\n{len(PARAMETER_CASES)} parameter cases on {len(by_node)} nodes, '
-          f'{len(CASES)} + 12 input cases')
+    print(f'\n{len(PARAMETER_CASES)} parameter cases on {len(by_node)} nodes')
 
 
 def _same(a, b):

@@ -14,9 +14,9 @@ node (decoupler, shoulder_m1_pid, estimator, joint_sim) and each fault:
   SIGCONT the names clear.
 
 After every fault the arm comes back within 0.01 rad of the pose it held by
-itself (no new setpoint), except after a restart of the decoupler: its setpoint
-went with the process (it starts holding the measured pose at the params file's
-stiffness), so the setpoint and stiffness are sent again and followed. The second suite on one domain: test_launch.py (a second
+itself, with no new setpoint (a restarted decoupler starts holding the measured
+pose; each case first sends POSE and the stiffness again, as its setpoint went
+with the old process). The second suite on one domain: test_launch.py (a second
 launcher refuses naming the first).
 """
 
@@ -43,7 +43,7 @@ STIFFNESS = (6.0, 4.0)          # N m/rad
 POSE_TOL = 0.01                 # rad
 NODES = [s.name for s in suite()]
 VICTIMS = ('shoulder_m1_pid', 'estimator', 'joint_sim', 'decoupler')
-FAULTS = ('SIGSTOP', 'SIGKILL', 'SIGTERM')
+FAULTS = ('SIGSTOP', 'SIGTERM', 'SIGKILL')   # a SIGKILLed node lingers on the graph
 # while a node is stopped: (reader, the stale input it names)
 STALLED_AS = {'shoulder_m1_pid': ('joint_sim', 'shoulder_m1'),
               'joint_sim': ('decoupler', 'joint_states'),
@@ -194,8 +194,6 @@ def test_a_signal_to_a_node_is_named_survived_and_the_pose_comes_back(launched, 
             {n: p for n, p in before.items() if n != victim}, 'another process died'
         arm.wait_until_ready(WAIT)
     assert launched.proc.poll() is None
-    if victim == 'decoupler' and fault != 'SIGSTOP':
-        held = launched.at_pose()          # its setpoint went with it: sent again, followed
     assert launched.back_at(held), \
         (held, arm.positions(), launched.log_text()[log_before:][-3000:])
     print(f'\n{victim} {fault}: {note}back within {POSE_TOL} rad '
