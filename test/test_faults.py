@@ -256,12 +256,6 @@ def bench():
         yield Bench(arm)
 
 
-def assert_named_on_diagnostics(bench, node, topic):
-    """TODO(liveness): once every node publishes /diagnostics, assert here that the
-    refused input (its count, last reason) appears in ``node``'s status within 100 ms.
-    Today the check is on the node's ``rejections`` and its log (/rosout)."""
-
-
 @pytest.mark.parametrize('case', CASES, ids=[c.id for c in CASES])
 def test_bad_input_is_refused_naming_the_field_and_the_pose_holds(bench, case):
     wanted = expected(case)
@@ -272,10 +266,9 @@ def test_bad_input_is_refused_naming_the_field_and_the_pose_holds(bench, case):
     else:
         reasons = bench.inject(case.topic, message, wanted)
         assert set(reasons) == set(wanted)
-        for node in wanted:
-            assert_named_on_diagnostics(bench, node, case.topic)
     assert bench.deviation() <= POSE_TOL
-    assert bench.arm.get_parameters('/vsa_arm/decoupler', ['shoulder.stiffness', 'elbow.stiffness']) \
+    assert bench.arm.get_parameters('/vsa_arm/decoupler',
+                                    ['shoulder.stiffness', 'elbow.stiffness']) \
         == {'shoulder.stiffness': STIFFNESS[0], 'elbow.stiffness': STIFFNESS[1]}
 
 
