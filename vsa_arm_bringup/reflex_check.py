@@ -1,5 +1,7 @@
 """Does the collision reflex fire where it must not? (pure: headless arm, no rclpy)
 
+    python -m vsa_arm_bringup.reflex_check     # both tables, about 70 s
+
 Replays, with the decoupler's collision reflex on (the default config,
 reaction ``soften``, also for the scenarios, which run detection only):
 
