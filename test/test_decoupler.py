@@ -235,3 +235,15 @@ def test_motor_targets_stay_bounded_whatever_the_measured_state():
     for q, dq in (((40.0, -30.0), (100.0, -100.0)), ((-3.0, 3.0), (0.0, 0.0))):
         targets, _, _ = core.update(0.01, q, dq)
         assert all(abs(th) < 10.0 for th in targets.theta), targets.theta
+
+
+def test_a_jump_of_the_measured_arm_never_asks_more_than_the_motors_top_speed():
+    """theta_dot_d is clipped to MOTOR_SETPOINT_RATE (what the PIDs accept): a restart
+    that finds the arm elsewhere must not produce a setpoint every PID refuses."""
+    from vsa_arm_control.inputs import MOTOR_SETPOINT_RATE
+    dec = Decoupler(ArmParams(), DecouplerConfig())
+    dec.start(0.0, (0.5, 0.2), (2.2, -0.4, 1.0, 0.1))
+    dec.set_stiffness(0.0, (6.0, 4.0))
+    dec.update(0.002, (0.5, 0.2), (0.0, 0.0))
+    targets, _, _ = dec.update(0.004, (-1.5, -2.0), (-20.0, -30.0))   # the arm fell
+    assert max(abs(v) for v in targets.theta_rate) <= MOTOR_SETPOINT_RATE.high

@@ -14,9 +14,9 @@ For each process and each fault:
   SIGCONT the names clear.
 
 After every fault the arm comes back within 0.01 rad of the pose it held by
-itself, with no new setpoint (a restarted decoupler starts holding the measured
-pose; each case first sends POSE and the stiffness again, as its setpoint went
-with the old process). The second suite on one domain: test_launch.py (a second
+itself, with no new setpoint; after a restart of control the setpoint went
+with the old decoupler (the new one holds the arm where it finds it), so POSE
+and the stiffness are sent again and must be reached. The second suite on one domain: test_launch.py (a second
 launcher refuses naming the first).
 """
 
@@ -161,14 +161,7 @@ def launched():
                 proc.kill()
 
 
-# A restarted control process (decoupler and PIDs new, the arm falling meanwhile) publishes
-# motor_setpoint velocities beyond the PIDs' range (-400 rad/s seen; range +-300 rad/s): the
-# PIDs refuse every setpoint and the arm is not brought back (docs/faults.md, known limits).
-RESTARTED_CONTROL = pytest.mark.xfail(run=False, reason='a restarted control process is '
-                                      'refused by its own PIDs (motor_setpoint.velocity out '
-                                      'of range): docs/faults.md')
-CASES = [pytest.param(v, f, marks=RESTARTED_CONTROL) if v == 'control' and f != 'SIGSTOP'
-         else (v, f) for v in VICTIMS for f in FAULTS]
+CASES = [(v, f) for v in VICTIMS for f in FAULTS]
 
 
 @pytest.mark.parametrize('victim, fault', CASES)
@@ -206,6 +199,10 @@ def test_a_signal_to_a_process_is_named_survived_and_the_pose_comes_back(launche
             {n: p for n, p in before.items() if n not in mine}, 'another process died'
         arm.wait_until_ready(WAIT)
     assert launched.proc.poll() is None
+    if victim == 'control' and fault != 'SIGSTOP':
+        # the setpoint went with the decoupler: the new one holds where it found the arm
+        # (which fell while no PID ran); the suite follows a setpoint sent again
+        held = launched.at_pose()
     assert launched.back_at(held), \
         (held, arm.positions(), launched.log_text()[log_before:][-3000:])
     print(f'\n{victim} {fault}: {note}back within {POSE_TOL} rad '

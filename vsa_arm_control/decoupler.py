@@ -50,6 +50,7 @@ from .equilibrium import decouple, feasible_stiffness, half_stretch, max_tension
 from .impedance import INTEGRAL_ERROR_BAND, bounded_damping, clutch_give, \
     equilibrium_acceleration_max, injected_damping, load_integral_rate, motor_feedforward, \
     spring_command
+from .inputs import MOTOR_SETPOINT_RATE
 from .model import ArmParams, gravity_torques, inverse_dynamics, mass_matrix, spring_force, \
     spring_stretch
 from .trajectory import Reference
@@ -361,8 +362,13 @@ class Decoupler:
         if self._theta_prev is None:
             theta_rate = (0.0,) * 4
         else:
+            # ... and clipped to the motor's top speed (MOTOR_SETPOINT_RATE, what the PIDs
+            # accept): a jump of the equilibrium (the arm moved while no loop ran) must
+            # not produce a setpoint every PID refuses.
             h = max(t - self._t_prev, RATE_DT_MIN)
-            theta_rate = tuple((a - b) / h for a, b in zip(theta, self._theta_prev))
+            top = MOTOR_SETPOINT_RATE.high
+            theta_rate = tuple(min(max((a - b) / h, -top), top)
+                               for a, b in zip(theta, self._theta_prev))
         self._theta_prev, self._t_prev = tuple(theta), t
         effort = []
         for j, (k, tau_s, sigma_acc) in enumerate(springs):
