@@ -23,13 +23,16 @@ motor_pid, estimator, joint_sim, with the read-only model) x {NaN, +inf,
 through the standard SetParameters service: each refused with a reason that
 names it; every value unchanged afterwards.
 
-The bridge's inputs: test_faults_bridge.py; signals and a second suite:
-test_faults_processes.py.
+The bridge's inputs: test_faults_bridge.py; signals: test_faults_processes.py;
+a second suite: test_launch.py. docs/faults.md states the case counts (checked
+here) and the input-range table (tools/range_docs.py --check).
 """
 
 from dataclasses import dataclass
 import math
-import time
+from pathlib import Path
+import subprocess
+import sys
 
 import pytest
 from rcl_interfaces.msg import Log
@@ -253,12 +256,6 @@ def bench():
         yield Bench(arm)
 
 
-def assert_named_on_diagnostics(bench, node, topic):
-    """TODO(liveness): once every node publishes /diagnostics, assert here that the
-    refused input (its count, last reason) appears in ``node``'s status within 100 ms.
-    Today the check is on the node's ``rejections`` and its log (/rosout)."""
-
-
 @pytest.mark.parametrize('case', CASES, ids=[c.id for c in CASES])
 def test_bad_input_is_refused_naming_the_field_and_the_pose_holds(bench, case):
     wanted = expected(case)
@@ -269,10 +266,9 @@ def test_bad_input_is_refused_naming_the_field_and_the_pose_holds(bench, case):
     else:
         reasons = bench.inject(case.topic, message, wanted)
         assert set(reasons) == set(wanted)
-        for node in wanted:
-            assert_named_on_diagnostics(bench, node, case.topic)
     assert bench.deviation() <= POSE_TOL
-    assert bench.arm.get_parameters('/vsa_arm/decoupler', ['shoulder.stiffness', 'elbow.stiffness']) \
+    assert bench.arm.get_parameters('/vsa_arm/decoupler',
+                                    ['shoulder.stiffness', 'elbow.stiffness']) \
         == {'shoulder.stiffness': STIFFNESS[0], 'elbow.stiffness': STIFFNESS[1]}
 
 
@@ -305,9 +301,11 @@ def test_writers_of_another_type_are_named_by_the_graph_check(bench, topic, read
     with RosHarness(domain_id=bench.arm.domain_id) as other:
         other.probe(name='type_probe').create_publisher(String, topic, 10)
         watch = bench.nodes[reader].writers
-        assert bench.arm.spin_until(lambda: 'another type' in (watch.check().get(topic) or ''),
-                                    10.0), watch.problems
-        assert '/vsa_arm/type_probe' in watch.problems[topic]
+
+        def named():      # while discovery is under way the graph may say _NODE_NAME_UNKNOWN_
+            problem = watch.check().get(topic) or ''
+            return 'another type' in problem and '/vsa_arm/type_probe' in problem
+        assert bench.arm.spin_until(named, 10.0), watch.problems
         assert bench.deviation() <= POSE_TOL
 
 
@@ -328,6 +326,7 @@ def test_second_writers_of_the_loop_topics_are_named(bench):
 def test_after_the_matrix_no_collision_and_every_topic_was_warned_about(bench):
     assert not bench.nodes['decoupler'].core.collision.collided
     assert bench.worst <= POSE_TOL
+    print(f'\nlargest pose deviation over the input cases: {bench.worst:.2e} rad')
     for spec in INPUTS:
         for node, _ in spec.readers:
             name = f'vsa_arm.{node}'
@@ -421,13 +420,16 @@ def test_every_bad_parameter_is_refused_naming_it_and_nothing_changes(bench):
         for name, kind, value in cases:        # one SetParameters call per value
             result = client.set_parameters(node, {name: value})[0]
             assert not result.successful, (node, name, kind, value)
+            if kind == 'wrong type':     # rclpy's own check, before the node's: names the type
+                assert result.reason.startswith('Wrong parameter type, expected'), \
+                    (node, name, result.reason)
+                continue
             assert name in result.reason or name.split('.')[-1] in result.reason, \
                 (node, name, kind, result.reason)
         after = client.get_parameters(node, names)
         assert _same(after, before), node
     assert bench.deviation() <= POSE_TOL
-    print(f'\n{len(PARAMETER_CASES)} parameter cases on {len(by_node)} nodes, '
-          f'{len(CASES)} + 12 input cases')
+    print(f'\n{len(PARAMETER_CASES)} parameter cases on {len(by_node)} nodes')
 
 
 def _same(a, b):
@@ -435,3 +437,20 @@ def _same(a, b):
         return [norm(x) for x in v] if isinstance(v, (list, tuple)) else (
             'nan' if isinstance(v, float) and math.isnan(v) else v)
     return {k: norm(v) for k, v in a.items()} == {k: norm(v) for k, v in b.items()}
+
+
+# --- the docs -------------------------------------------------------------------------
+
+DOC = Path(__file__).resolve().parents[1] / 'docs' / 'faults.md'
+
+
+def test_the_docs_state_this_matrix_and_the_current_ranges():
+    """docs/faults.md gives this module's case counts; its range table is what
+    tools/range_docs.py writes from the nodes' INPUT_RANGES."""
+    text = DOC.read_text(encoding='utf-8')
+    assert f'{len(CASES)} bad-input cases' in text
+    assert f'{len(PARAMETER_CASES)} bad-parameter cases' in text
+    tool = DOC.parents[1] / 'tools' / 'range_docs.py'
+    result = subprocess.run([sys.executable, str(tool), '--check'], capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
