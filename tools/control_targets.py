@@ -94,11 +94,18 @@ class Launched:
         self.arm.wait_until_ready(timeout=60.0)
         self.arm.stream('decoupler/status', Float64MultiArray)
         self.rows = []
+        self.tension_min = math.inf               # N, the least spring tension of the newest
         self.arm.node.create_subscription(JointState, 'joint_states', self._on_state, 100)
+        self.arm.node.create_subscription(Float64MultiArray, 'spring_tension',
+                                          self._on_tension, 100)
         self.Float64MultiArray, self.JointState = Float64MultiArray, JointState
 
     def _on_state(self, msg):
-        self.rows.append((time.monotonic(), *msg.position[:2], *msg.velocity[:2]))
+        self.rows.append((time.monotonic(), *msg.position[:2], *msg.velocity[:2],
+                          self.tension_min))
+
+    def _on_tension(self, msg):
+        self.tension_min = min(msg.data)
 
     def go(self, q, k, settle=4.0):
         self.arm.set_stiffness(shoulder=k[0], elbow=k[1])
@@ -117,7 +124,7 @@ class Launched:
         status = self.arm.decoupler_status() or {}
         used = tuple(status.get(j, {}).get('stiffness_effective', math.nan)
                      for j in ('shoulder', 'elbow'))
-        return ex.Record(r[:, 0] - t0, r[:, 1:3], r[:, 3:5], np.full(len(r), np.inf), used)
+        return ex.Record(r[:, 0] - t0, r[:, 1:3], r[:, 3:5], r[:, 5], used)
 
     def topic(self, name, data):
         self.arm.publish(name, self.Float64MultiArray(data=[float(v) for v in data]))
@@ -142,7 +149,7 @@ def through_ros():
             suite.topic('payload', (0.0, 0.0))
             rows.append(load_row(r, k, q80))
         for k in PUSH_K:
-            for torque, duration in PUSHES[:2]:
+            for torque, duration in PUSHES:
                 suite.go((0.5, 0.0), (k, 5.0))
 
                 def push(_t0, torque=torque, duration=duration):
