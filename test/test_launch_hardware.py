@@ -10,7 +10,9 @@ Pins:
 - the same in effort mode in one process (the PIDs run, a virtual bus);
 - process layout: simulated drives start before the bridge and stop after it;
 - options that need --hardware, or do not fit it, are refused; --bridge-param
-  values reach the bridge over everything else.
+  values reach the bridge over everything else;
+- the CLI drives the bridge: ``vsa_arm lifecycle`` reads and changes its
+  lifecycle state, ``vsa_arm trigger`` calls its ~/halt and ~/recover.
 """
 
 import contextlib
@@ -36,9 +38,9 @@ WAIT = 60.0    # s, bounds a failure only
 CI_OPTIONS = [a for k, v in CI_TIMING.items() for a in ('--bridge-param', f'{k}:={v}')]
 
 
-def launch_and_move(*options, target=None):
-    """Launch with ``options``, move to ``target``, SIGTERM; (exit code, log, q of the
-    bridge, q simulated)."""
+def launch_and_move(*options, target=None, then=None):
+    """Launch with ``options``, move to ``target``, ``then(env)`` if given, SIGTERM; (exit
+    code, log, q of the bridge, q simulated)."""
     target = target or {'shoulder': 0.4, 'elbow': -0.3}
     with contextlib.ExitStack() as stack:
         domain_id = stack.enter_context(reserved_domain())
@@ -59,6 +61,8 @@ def launch_and_move(*options, target=None):
             q_bridge = arm.positions()
             truth = arm.spin_until(lambda: arm.latest('drive_sim/joint_states', JointState))
             q_sim = dict(zip(truth.name, truth.position)) if truth else None
+            if then is not None and reached:
+                then(env)
             proc.send_signal(signal.SIGTERM)
             code = proc.wait(timeout=WAIT)
         finally:
@@ -90,6 +94,36 @@ def test_hardware_launch_in_one_process_in_effort_mode():
     assert '(one process, hardware (simulated drives), effort mode)' in log
     assert q_sim == pytest.approx(target, abs=0.02)
     assert 'drives quick-stopped, bus closed' in log, log[-3000:]
+
+
+def vsa_arm(env, *argv):
+    """(exit code, stdout + stderr) of the vsa_arm CLI in its own process."""
+    timeout = [] if '-t' in argv else ['-t', '30']
+    done = subprocess.run([sys.executable, '-m', 'vsa_arm_bringup.cli', *argv, *timeout],
+                          env=env, capture_output=True, text=True, timeout=WAIT)
+    return done.returncode, done.stdout + done.stderr
+
+
+def test_the_cli_drives_the_bridges_lifecycle_halt_and_recover():
+    seen = []
+
+    def drive(env):
+        seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge'))
+        seen.append(vsa_arm(env, 'trigger', 'hardware_bridge/halt'))
+        seen.append(vsa_arm(env, 'trigger', 'hardware_bridge/recover'))
+        seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge', 'deactivate'))
+        seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge'))
+        seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge', 'activate'))
+        seen.append(vsa_arm(env, 'trigger', 'hardware_bridge/no_such_service', '-t', '2'))
+    code, log, _q, _sim = launch_and_move(then=drive)
+    assert len(seen) == 7, log[-3000:]
+    (get, halt, recover, deactivate, inactive, activate, missing) = seen
+    assert get == (0, 'active\n'), get
+    assert halt[0] == 0 and recover[0] == 0, (halt, recover, log[-3000:])
+    assert deactivate[0] == 0 and 'deactivate -> inactive' in deactivate[1], deactivate
+    assert inactive == (0, 'inactive\n'), inactive
+    assert activate[0] == 0 and 'activate -> active' in activate[1], activate
+    assert missing[0] == 1 and 'not available' in missing[1], missing
 
 
 def test_simulated_drives_start_before_the_bridge_in_every_layout():

@@ -34,10 +34,12 @@ import argparse
 import os
 import sys
 
-from . import bag, echo, nodes, param, pub, scenario, setpoint, status, stiffness, topics
+from . import bag, echo, lifecycle, nodes, param, pub, scenario, setpoint, status, stiffness, \
+    topics, trigger
 from .base import TIMEOUT, ArmError, CliError, seconds
 
-VERBS = (echo, pub, setpoint, stiffness, param, status, topics, nodes, scenario, bag)
+VERBS = (echo, pub, setpoint, stiffness, param, status, topics, nodes, lifecycle, trigger,
+         scenario, bag)
 
 
 def _help(module):
