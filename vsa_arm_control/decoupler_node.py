@@ -93,36 +93,35 @@ class DecouplerNode(PolledInputs, Node):
         super().__init__(node_name, context=context, **kwargs)
         self.joints = list(self.declare_parameter('joints', ['shoulder', 'elbow']).value)
         self.undeclare_parameter('joints')
-        self.schema = node_schema(self.joints, self._stiffness_problems)
+        self.schema = node_schema(self.joints,
+                                  lambda v: stiffness_problems(self.core, self.joints, v))
         self.core = None
         values = declare_schema(self, self.schema)
         self.motors = [f'{j}_{m}' for j in self.joints for m in ('m1', 'm2')]
-        self.core = Decoupler(arm_params_from(values, 'model.'), self._config(values))
+        self.core = Decoupler(arm_params_from(values, 'model.'), decoupler_config(values))
         self.core.stiffness_requested = [values[f'{j}.stiffness'] for j in self.joints]
         watch_parameters(self, self.schema, self._apply)
         self.period = 1.0 / values['update_rate']
         on_stamps = values['time_source'] == 'joint_states'
         self.plant_clock = PlantClock(self.period) if on_stamps else None
         self.update_on_setpoint = values['update_on_setpoint'] and not on_stamps
-        self.q, self.dq, self.theta = None, None, None
-        self.tau_e, self._stamp_ns = None, None     # of the newest accepted joint_states
+        # the newest accepted states: q, q_dot, tau_E and stamp of joint_states, theta
+        self.q = self.dq = self.tau_e = self._stamp_ns = self.theta = None
         self._last_output = None         # the last motor_setpoint (bytes)
         self._last_setpoint_update = None
-        self._warned = {}                # warning kind -> time.monotonic() of its last
         self.rejections = Rejections(THROTTLE_S)
+        self._warnings = Rejections(THROTTLE_S)     # a throttle per kind of warning
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10,
                                  raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
                                  self._on_stiffness_setpoint, 10, raw=True)
         # Latest-value inputs, polled by the update (ros_common.PolledInputs); on the
         # plant's time every joint_states is taken on arrival instead (none may be lost).
-        self._joint_states_sub = (self.create_subscription if on_stamps else
-                                  self.create_polled_subscription)(
-            JointState, 'joint_states', self._on_joint_states,
-            10 if on_stamps else latest_value_qos(), raw=True)
-        self._motor_states_sub = (self.create_subscription if on_stamps else
-                                  self.create_polled_subscription)(
-            JointState, 'motor_states', self._on_motor_states, latest_value_qos(), raw=True)
+        make = self.create_subscription if on_stamps else self.create_polled_subscription
+        self._joint_states_sub = make(JointState, 'joint_states', self._on_joint_states,
+                                      10 if on_stamps else latest_value_qos(), raw=True)
+        self._motor_states_sub = make(JointState, 'motor_states', self._on_motor_states,
+                                      latest_value_qos(), raw=True)
         self.motor_pub = self.create_publisher(JointState, 'motor_setpoint', 10)
         self._motor_setpoint = JointStateEncoder(self.motors)
         self.status_pub, self._status_listeners = on_demand_publisher(
@@ -136,15 +135,8 @@ class DecouplerNode(PolledInputs, Node):
 
     # --- parameters ---------------------------------------------------------
 
-    @staticmethod
-    def _config(values):
-        return DecouplerConfig.from_values({p.name: values[p.name] for p in CONFIG_SCHEMA})
-
-    def _stiffness_problems(self, values):
-        return stiffness_problems(self.core, self.joints, values)
-
     def _apply(self, values, changed):
-        self.core.configure(self._config(values), self._now())
+        self.core.configure(decoupler_config(values), self._now())
         self.health.core.set_timeout('joint_states', values['joint_states_timeout'])
         if any(n.endswith('.stiffness') for n in changed):
             self.core.set_stiffness(self._now(), [values[f'{j}.stiffness'] for j in self.joints])
@@ -158,13 +150,9 @@ class DecouplerNode(PolledInputs, Node):
         return self._now_ns() * 1e-9
 
     def _warn(self, text, key=None):
-        """A warning throttled per kind (``key``, default the text up to its first ':').
-        Throttled here: rclpy's own throttle inspects the caller's frame on every call
-        (~0.5 ms), and it would be one throttle for every warning of this node."""
-        key = key or text.split(':', 1)[0]
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= THROTTLE_S:
-            self._warned[key] = now
+        """A warning throttled per kind (``key``, default the text up to its first ':'):
+        rclpy's own throttle inspects the caller's frame on every call."""
+        if self._warnings.refuse(key or text.split(':', 1)[0], text, time.monotonic()):
             self.get_logger().warning(text)
 
     def _refuse(self, topic, reason):
@@ -173,12 +161,7 @@ class DecouplerNode(PolledInputs, Node):
 
     def _on_joint_setpoint(self, raw):
         try:
-            got = checked_joint_state('joint_setpoint', read_joint_state(raw), self.joints,
-                                      INPUT_RANGES['joint_setpoint'], subset=True)
-            positions, velocities = got['position'], got.get('velocity', {})
-            reason = self.core.setpoint_rejection(positions, self.joints)
-            if reason:
-                raise ValueError(f'joint_setpoint.position: {reason}')
+            positions, velocities = joint_setpoint(raw, self.joints, self.core)
         except ValueError as err:
             self._refuse('joint_setpoint', err)
             return
@@ -199,36 +182,22 @@ class DecouplerNode(PolledInputs, Node):
 
     def _on_stiffness_setpoint(self, raw):
         try:
-            data = read_float_array(raw)
-            if len(data) != len(self.joints):
-                raise ValueError(f'stiffness_setpoint.data: {len(data)} values, expected '
-                                 f'{len(self.joints)} ({self.joints} order; NaN = keep)')
+            updates = stiffness_updates(raw, self.joints)
         except ValueError as err:
             self._refuse('stiffness_setpoint', err)
             return
-        updates = [Parameter(f'{j}.stiffness', Parameter.Type.DOUBLE, float(k))
-                   for j, k in zip(self.joints, data) if not math.isnan(k)]
         result = self.set_parameters_atomically(updates) if updates else None
         if result is not None and not result.successful:
             self._refuse('stiffness_setpoint', f'stiffness_setpoint.data: {result.reason}')
 
     def _on_joint_states(self, raw):
         try:
-            msg = read_joint_state(raw)
-            got = checked_joint_state('joint_states', msg, self.joints,
-                                      INPUT_RANGES['joint_states'], ('position', 'velocity'))
-            if self._stamp_ns is not None and msg.stamp_ns < self._stamp_ns:
-                raise ValueError(f'joint_states.header.stamp goes back by '
-                                 f'{(self._stamp_ns - msg.stamp_ns) * 1e-9:.6g} s')
+            self._stamp_ns, self.q, self.dq, self.tau_e = joint_sample(raw, self.joints,
+                                                                       self._stamp_ns)
         except ValueError as err:
             self._refuse('joint_states', err)
             return
-        self._stamp_ns = msg.stamp_ns
-        self.q, self.dq = [got['position'][j] for j in self.joints], \
-            [got['velocity'][j] for j in self.joints]
-        effort = got.get('effort')
-        self.tau_e = [effort[j] for j in self.joints] if effort else None
-        due = self.plant_clock.tick(msg.stamp_ns) if self.plant_clock else WAIT
+        due = self.plant_clock.tick(self._stamp_ns) if self.plant_clock else WAIT
         self.health.received('joint_states')
         if due == UPDATE:
             self._update()
@@ -269,17 +238,66 @@ class DecouplerNode(PolledInputs, Node):
             self._warn('no joint_setpoint within setpoint_timeout: holding position')
         while self.core.problems:
             self._warn(*reversed(self.core.problems.pop(0)))
-        for joint, st in zip(self.joints, status):
-            if st.flags & 1 and not st.stiffness_min - 1e-6 <= st.stiffness_requested <= \
-                    st.stiffness_max + 1e-6:                  # not a transient raise on the way
-                self._warn(f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not '
-                           f'feasible under the present load (feasible [{st.stiffness_min:.3g}'
-                           f', {st.stiffness_max:.3g}]); raised to {st.stiffness_aimed:.3g}')
+        for text in infeasible_warnings(self.joints, status):
+            self._warn(text)
         self._last_output = self._motor_setpoint.encode(
             *stamp_parts(self._now_ns()), targets.theta, targets.theta_rate, targets.effort)
         self.motor_pub.publish(self._last_output)
         if self._status_listeners.count:
             self.status_pub.publish(status_message(self.joints, status))
+
+
+def decoupler_config(values) -> DecouplerConfig:
+    """The core's config from the node's parameter values."""
+    return DecouplerConfig.from_values({p.name: values[p.name] for p in CONFIG_SCHEMA})
+
+
+def joint_setpoint(raw, joints, core):
+    """({joint: q_d [rad]}, {joint: velocity [rad/s]}) of a serialized joint_setpoint;
+    ValueError naming the field when malformed, out of range or beyond the joint limits."""
+    got = checked_joint_state('joint_setpoint', read_joint_state(raw), joints,
+                              INPUT_RANGES['joint_setpoint'], subset=True)
+    reason = core.setpoint_rejection(got['position'], joints)
+    if reason:
+        raise ValueError(f'joint_setpoint.position: {reason}')
+    return got['position'], got.get('velocity', {})
+
+
+def joint_sample(raw, joints, last_stamp_ns=None):
+    """(stamp [ns], q [rad], q_dot [rad/s], tau_E [N m] or None) of a serialized
+    joint_states, ``joints`` order; ValueError naming the field when it is malformed, out
+    of range or stamped before ``last_stamp_ns``."""
+    msg = read_joint_state(raw)
+    got = checked_joint_state('joint_states', msg, joints, INPUT_RANGES['joint_states'],
+                              ('position', 'velocity'))
+    if last_stamp_ns is not None and msg.stamp_ns < last_stamp_ns:
+        raise ValueError(f'joint_states.header.stamp goes back by '
+                         f'{(last_stamp_ns - msg.stamp_ns) * 1e-9:.6g} s')
+    effort = got.get('effort')
+    return (msg.stamp_ns, [got['position'][j] for j in joints],
+            [got['velocity'][j] for j in joints], [effort[j] for j in joints] if effort else None)
+
+
+def stiffness_updates(raw, joints):
+    """The <joint>.stiffness parameters a serialized stiffness_setpoint sets (NaN = keep);
+    ValueError on a wrong length."""
+    data = read_float_array(raw)
+    if len(data) != len(joints):
+        raise ValueError(f'stiffness_setpoint.data: {len(data)} values, expected '
+                         f'{len(joints)} ({joints} order; NaN = keep)')
+    return [Parameter(f'{j}.stiffness', Parameter.Type.DOUBLE, float(k))
+            for j, k in zip(joints, data) if not math.isnan(k)]
+
+
+def infeasible_warnings(joints, status):
+    """A warning per joint whose K_d the present load makes infeasible (not a transient
+    raise on the way to a feasible K_d)."""
+    for joint, st in zip(joints, status):
+        if st.flags & 1 and not st.stiffness_min - 1e-6 <= st.stiffness_requested <= \
+                st.stiffness_max + 1e-6:
+            yield (f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not feasible '
+                   f'under the present load (feasible [{st.stiffness_min:.3g}, '
+                   f'{st.stiffness_max:.3g}]); moved to {st.stiffness_aimed:.3g}')
 
 
 def stiffness_problems(core, joints, values):

@@ -57,7 +57,6 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
         self.pub_joints = self.create_publisher(JointState, 'joint_states', 10)
         self.pub_stiffness = on_demand_publisher(self, Float64MultiArray, 'joint_stiffness')
         self.pub_tension = on_demand_publisher(self, Float64MultiArray, 'spring_tension')
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._motors_out, self._joints_out = JointStateEncoder(MOTORS), JointStateEncoder(JOINTS)
         position = self.config.command_mode == 'position'
         self._field = 'position' if position else 'effort'
@@ -70,18 +69,14 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
                                           'motor_states': 'own'})
         self.create_service(Trigger, '~/halt', self._on_halt)
         self.create_service(Trigger, '~/recover', self._on_recover)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self._last_diag = 0.0
-        self._events = queue.SimpleQueue()     # bus events, logged off the bus threads
-        self._event_thread = threading.Thread(target=self._log_events, daemon=True,
-                                              name='bridge_events')
-        self._event_thread.start()
+        self.reports = BridgeReports(self)
         self._autostart = self.create_timer(0.01, self._on_autostart)
 
     # --- lifecycle ----------------------------------------------------------------
 
     def on_configure(self, state):
-        self.bus = BridgeBus(self.config, self._publish, self._on_event, self._take_commands)
+        self.bus = BridgeBus(self.config, self._publish, self.reports.on_event,
+                             self._take_commands)
         try:
             self.bus.connect()
             self.bus.configure(self.values['boot_timeout'])
@@ -124,8 +119,7 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
 
     def destroy_node(self):
         self._release()         # SIGINT / SIGTERM end here (spin_nodes): drives quick-stopped
-        self._events.put(None)
-        self._event_thread.join(1.0)
+        self.reports.stop()
         return super().destroy_node()
 
     def _on_autostart(self):
@@ -194,13 +188,33 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
             if listeners.count:
                 pub.publish(float_array(values, label))
 
-    def _on_event(self, level, text):
-        """From the bus threads: queued, since an rclpy log call costs ~0.1-1 ms (it looks
-        up its caller's source) and the bus threads have a 2 ms cycle to keep."""
+
+class BridgeReports:
+    """The bridge's bus events in the log and its status on /diagnostics (1 Hz, and at
+    once on a warning or an error). Events come from the bus threads and are logged on
+    a thread of their own: an rclpy log call costs ~0.1-1 ms (it looks up its caller's
+    source) and the bus threads have a 2 ms cycle to keep."""
+
+    def __init__(self, node):
+        self.node = node
+        self.publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        node.create_timer(1.0, self.publish)
+        self._last = 0.0
+        self._events = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._log_events, daemon=True,
+                                        name='bridge_events')
+        self._thread.start()
+
+    def on_event(self, level, text):
+        """From the bus threads: queued."""
         self._events.put((level, text))
 
+    def stop(self):
+        self._events.put(None)
+        self._thread.join(1.0)
+
     def _log_events(self):
-        logger = self.get_logger()
+        logger = self.node.get_logger()
         while (event := self._events.get()) is not None:
             level, text = event
             if level == 'error':       # one call site per severity (rclpy requires it)
@@ -209,17 +223,18 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
                 logger.warning(text)
             else:
                 logger.info(text)
-            if level != 'info' and time.monotonic() - self._last_diag > 0.1:
-                self._publish_diagnostics()
+            if level != 'info' and time.monotonic() - self._last > 0.1:
+                self.publish()
 
-    def _publish_diagnostics(self):
-        self._last_diag = time.monotonic()
-        if self.bus is None:
-            rows = [(f'{self.get_name()}: bridge', 1, 'not configured', {})]
+    def publish(self):
+        self._last = time.monotonic()
+        node, bus = self.node, self.node.bus
+        if bus is None:
+            rows = [(f'{node.get_name()}: bridge', 1, 'not configured', {})]
         else:
-            with self.bus.lock:
-                rows = entries(self.bus.core, self.bus.stats, time.monotonic(), self.get_name())
-        self.pub_diag.publish(diagnostic_array(rows, self.get_clock().now().to_msg()))
+            with bus.lock:
+                rows = entries(bus.core, bus.stats, time.monotonic(), node.get_name())
+        self.publisher.publish(diagnostic_array(rows, node.get_clock().now().to_msg()))
 
 
 def diagnostic_array(rows, stamp) -> DiagnosticArray:
