@@ -308,3 +308,19 @@ def test_on_the_plants_time_it_updates_once_per_period_of_stamps(ros):
     assert ros.spin_until(lambda: len(bench.motor) == 5, timeout=10.0)
     assert bench.motor[-1].header.stamp == bench.motor[-2].header.stamp
     assert list(bench.motor[-1].position) == list(bench.motor[-2].position)
+
+
+def test_the_infeasible_stiffness_warning_names_where_k_goes():
+    from types import SimpleNamespace
+    from vsa_arm_control.decoupler_node import infeasible_warnings
+
+    def st(requested, flags=1):
+        return SimpleNamespace(flags=flags, stiffness_requested=requested, stiffness_min=4.83,
+                               stiffness_max=10.0, stiffness_aimed=8.0)
+    low, high = infeasible_warnings(['shoulder', 'elbow'], [st(4.0), st(12.0)])
+    assert low.startswith('shoulder: stiffness 4 N m/rad not feasible') and \
+        low.endswith('raised to 4.83')
+    assert high.endswith('lowered to 10')
+    # a transient raise of a feasible K_d (flag set on the way) is not warned about
+    assert list(infeasible_warnings(['shoulder'], [st(6.0)])) == []
+    assert list(infeasible_warnings(['shoulder'], [st(4.0, flags=0)])) == []

@@ -295,9 +295,12 @@ def infeasible_warnings(joints, status):
     for joint, st in zip(joints, status):
         if st.flags & 1 and not st.stiffness_min - 1e-6 <= st.stiffness_requested <= \
                 st.stiffness_max + 1e-6:
+            low = st.stiffness_requested < st.stiffness_min
             yield (f'{joint}: stiffness {st.stiffness_requested:.3g} N m/rad not feasible '
                    f'under the present load (feasible [{st.stiffness_min:.3g}, '
-                   f'{st.stiffness_max:.3g}]); moved to {st.stiffness_aimed:.3g}')
+                   f'{st.stiffness_max:.3g}]); '
+                   + (f'raised to {st.stiffness_min:.3g}' if low else
+                      f'lowered to {st.stiffness_max:.3g}'))
 
 
 def stiffness_problems(core, joints, values):
