@@ -128,18 +128,6 @@ class BagWriter:
         self.close()
 
 
-def _qos_for(infos, depth):
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
-                     durability=DurabilityPolicy.VOLATILE)
-    if infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
-        qos.reliability = ReliabilityPolicy.RELIABLE
-    if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                     for i in infos):
-        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-    return qos
-
-
 class BagRecorder:
     """Record topics seen from ``node`` into a BagWriter (or only hand them to
     ``on_message(topic, raw, stamp_ns)``: ``path=None``).
@@ -173,6 +161,7 @@ class BagRecorder:
         from vsa_arm_control.ros_common import clock_ns
 
         from .messages import message_class
+        from .ros_client import matching_qos
         clock = self.node.get_clock()
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subscriptions or not self._recorded(topic) or len(types) != 1:
@@ -193,7 +182,7 @@ class BagRecorder:
                 if self.on_message is not None:
                     self.on_message(topic, raw, stamp)
             sub = self.node.create_subscription(cls, topic, callback,
-                                                _qos_for(infos, self.depth), raw=True)
+                                                matching_qos(infos, self.depth), raw=True)
             self.subscriptions[topic] = (sub, msgtype)
 
     def close(self, executor=None, drain=20):

@@ -47,6 +47,19 @@ BEST_EFFORT_SETTLE = 0.5  # s, after matching, for best-effort readers to discov
 STREAM_DEPTH = 10         # samples a state subscription holds between takes
 
 
+def matching_qos(infos, depth=10) -> QoSProfile:
+    """ros2 topic echo's choice: sensor-data QoS (matches every publisher), upgraded to
+    what all the publishers ``infos`` (get_publishers_info_by_topic) offer."""
+    qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.VOLATILE)
+    if infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
+        qos.reliability = ReliabilityPolicy.RELIABLE
+    if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                     for i in infos):
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
 class ArmError(Exception):
     """Not found, not reachable, not acknowledged or refused; the message says why."""
 
@@ -314,17 +327,8 @@ class RosClient:
         return received
 
     def echo_qos(self, topic):
-        """ros2 topic echo's choice: sensor-data QoS (matches every publisher), upgraded
-        to what all current publishers offer."""
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
-        infos = self.node.get_publishers_info_by_topic(topic)
-        if infos and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos):
-            qos.reliability = ReliabilityPolicy.RELIABLE
-        if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                         for i in infos):
-            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-        return qos
+        """ros2 topic echo's choice for ``topic`` (matching_qos of its publishers)."""
+        return matching_qos(self.node.get_publishers_info_by_topic(topic))
 
     # --- services and parameters ----------------------------------------------------------
 
