@@ -52,7 +52,7 @@ from .diagnostics import NodeHealth
 from .health import Input, LoopHealth
 from .equilibrium import stiffness_rejection
 from .graph_watch import WriterWatch
-from .inputs import Rejections, checked_joint_state
+from .inputs import Rejections, Throttle, checked_joint_state
 from .model import MODEL_SCHEMA, ArmParams, arm_params_from
 from .parameters import Param, Schema
 from .plant_clock import REPEAT, UPDATE, WAIT, PlantClock
@@ -110,7 +110,7 @@ class DecouplerNode(PolledInputs, Node):
         self._last_output = None         # the last motor_setpoint (bytes)
         self._last_setpoint_update = None
         self.rejections = Rejections(THROTTLE_S)
-        self._warnings = Rejections(THROTTLE_S)     # a throttle per kind of warning
+        self._warnings = Throttle(THROTTLE_S)       # one per kind of warning
         self.create_subscription(JointState, 'joint_setpoint', self._on_joint_setpoint, 10,
                                  raw=True)
         self.create_subscription(Float64MultiArray, 'stiffness_setpoint',
@@ -150,9 +150,8 @@ class DecouplerNode(PolledInputs, Node):
         return self._now_ns() * 1e-9
 
     def _warn(self, text, key=None):
-        """A warning throttled per kind (``key``, default the text up to its first ':'):
-        rclpy's own throttle inspects the caller's frame on every call."""
-        if self._warnings.refuse(key or text.split(':', 1)[0], text, time.monotonic()):
+        """A warning throttled per kind (``key``, default the text up to its first ':')."""
+        if self._warnings.due(key or text.split(':', 1)[0], time.monotonic()):
             self.get_logger().warning(text)
 
     def _refuse(self, topic, reason):

@@ -124,6 +124,23 @@ def ranges_table(tables) -> str:
 
 # --- refusals ------------------------------------------------------------------------
 
+class Throttle:
+    """At most one "now" per key every ``period_s`` seconds: a node's warnings throttled
+    per kind (rclpy's own throttle is one per call site and inspects the caller's frame
+    on every call)."""
+
+    def __init__(self, period_s):
+        self.period_s = period_s
+        self._last = {}             # key -> time of the last "now" [s]
+
+    def due(self, key, now: float) -> bool:
+        """True when ``key`` was not due within the last period (it is due now)."""
+        if now - self._last.get(key, -math.inf) >= self.period_s:
+            self._last[key] = now
+            return True
+        return False
+
+
 class Rejections:
     """Refused inputs per topic: counts, the last reason, and when to warn (throttled)."""
 
@@ -131,16 +148,13 @@ class Rejections:
         self.throttle_s = throttle_s
         self.counts = {}            # topic -> refusals since start
         self.last = {}              # topic -> the last reason
-        self._warned_at = {}        # topic -> time of the last warning [s]
+        self._throttle = Throttle(throttle_s)
 
     def refuse(self, topic: str, reason: str, now: float) -> bool:
         """Count a refusal of ``topic`` at ``now`` [s]; True when it should be logged now."""
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.last[topic] = str(reason)
-        if now - self._warned_at.get(topic, -math.inf) >= self.throttle_s:
-            self._warned_at[topic] = now
-            return True
-        return False
+        return self._throttle.due(topic, now)
 
     def total(self) -> int:
         return sum(self.counts.values())

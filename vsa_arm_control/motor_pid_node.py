@@ -39,7 +39,7 @@ from std_msgs.msg import Float64MultiArray
 from .diagnostics import NodeHealth
 from .graph_watch import WriterWatch
 from .health import WARN, Input, LoopHealth
-from .inputs import Rejections
+from .inputs import Rejections, Throttle
 from .motor_control import INPUT_RANGES, MotorController
 from .parameters import Param, Schema
 from .plant_clock import PlantClock
@@ -89,7 +89,7 @@ class MotorPidNode(PolledInputs, Node):
         self.gains = PidParameters(self, self.control.pid)
         watch_parameters(self, SCHEMA, self._configure)
         self.rejections = Rejections(WARN_PERIOD_S)
-        self._warned = {}
+        self._warnings = Throttle(WARN_PERIOD_S)    # one per kind of warning
         self.writers = WriterWatch(self, {'motor_setpoint': None, 'motor_states': None,
                                           'motor_command': None})
 
@@ -120,9 +120,7 @@ class MotorPidNode(PolledInputs, Node):
 
     def _warn(self, key, text):
         """A warning throttled per problem kind."""
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= WARN_PERIOD_S:
-            self._warned[key] = now
+        if self._warnings.due(key, time.monotonic()):
             self.get_logger().warning(f'{self.motor}: {text}')
 
     @property
