@@ -9,9 +9,10 @@ For each process and each fault:
   killed by SIGKILL", "exited with code 0") and restarts it; the other process
   did not die (its PID is unchanged); every node is back on the graph;
 * SIGSTOP then SIGCONT: while stopped, a node that reads it names the stalled
-  input on /diagnostics (joint_sim: shoulder_m1's commands when control stops;
-  the decoupler: joint_states when the plant stops) and no process died; after
-  SIGCONT the names clear.
+  input late, then stale, on /diagnostics (joint_sim: shoulder_m1's commands
+  when control stops, naming shoulder_m1_pid; the decoupler: joint_states
+  when the plant stops), the launcher logs the late input naming the node
+  that reads it, and no process died; after SIGCONT the names clear.
 
 After every fault the arm comes back within 0.01 rad of the pose it held by
 itself, with no new setpoint; after a restart of control the setpoint went
@@ -83,13 +84,13 @@ class Launched:
         self.log.seek(0)
         return self.log.read()
 
-    def stale(self, reader):
-        """The stale_inputs the newest report of ``reader`` names ('' if none)."""
+    def stale(self, reader, key='stale_inputs'):
+        """The stale_inputs (or ``key``) the newest report of ``reader`` names ('' if none)."""
         name = f'/vsa_arm/{reader}'
         for array in reversed(self.diagnostics):
             for status in array.status:
                 if status.name == name:
-                    return {kv.key: kv.value for kv in status.values}.get('stale_inputs', '')
+                    return {kv.key: kv.value for kv in status.values}.get(key, '')
         return ''
 
     def pids(self):
@@ -178,9 +179,17 @@ def test_a_signal_to_a_process_is_named_survived_and_the_pose_comes_back(launche
     if fault == 'SIGSTOP':
         reader, name = STALLED_AS[victim]
         try:
+            assert arm.spin_until(
+                lambda: name in launched.stale(reader, 'late_inputs').split(','), WAIT), \
+                (reader, launched.stale(reader, 'late_inputs'))
+            note = f'{reader} named {name} late {time.monotonic() - sent:.3f} s after, '
+            line = f'{reader}: {name} late'
+            assert arm.spin_until(lambda: line in launched.log_text()[log_before:], WAIT), \
+                launched.log_text()[log_before:]
+            note += f'the launcher {time.monotonic() - sent:.3f} s after, '
             assert arm.spin_until(lambda: name in launched.stale(reader).split(','), WAIT), \
                 (reader, launched.stale(reader))
-            note = f'{reader} named {name} stale {time.monotonic() - sent:.3f} s after; '
+            note += f'stale {time.monotonic() - sent:.3f} s after; '
             assert launched.pids() == before, 'a process died or restarted'
         finally:
             os.kill(pid, signal.SIGCONT)

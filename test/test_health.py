@@ -6,7 +6,9 @@ cycle and, rounded to n periods, n - 1 missed ones; window counts start again
 with each new window while the totals go on; without a nominal rate only the
 achieved rate counts; an input never received is awaited (WARN), one older
 than its timeout is stale at its own level (ERROR or WARN) and named with its
-age, one without a timeout only has its age reported; a fault is an ERROR
+age, one without a timeout only has its age reported; one older than its
+late age is named late (WARN) with its sender before its timeout, listed
+in late_inputs, until a new sample comes; a fault is an ERROR
 and named first; missed cycles in the window are a WARN; the report carries
 every figure as text.
 """
@@ -118,3 +120,20 @@ def test_report_values_are_text_with_units_in_the_keys():
     assert all(isinstance(v, str) for _, v in report.values)
     assert dict(report.values)['rate_nominal_hz'] == '500'
     assert math.isnan(LoopHealth(RATE).achieved_rate(0.0))
+
+
+def test_an_input_older_than_its_late_age_is_named_late_with_its_sender_before_its_timeout():
+    h = LoopHealth(RATE, [Input('shoulder_m1', 0.25, late=0.05, source='shoulder_m1_pid'),
+                          Input('joint_setpoint')])
+    h.received('shoulder_m1', 1.0)
+    assert h.late_inputs(1.04) == {} and h.level(1.04)[0] == OK
+    assert h.late_inputs(1.06) == {'shoulder_m1': pytest.approx(0.06)}
+    level, message = h.level(1.06)
+    assert level == WARN
+    assert message == 'shoulder_m1 late: 0.060 s old (shoulder_m1_pid not answering)'
+    assert dict(h.report(1.06).values)['late_inputs'] == 'shoulder_m1'
+    level, message = h.level(1.3)                     # past the timeout: stale at its level
+    assert level == ERROR and message.startswith('shoulder_m1 stale: 0.300 s old')
+    assert h.late_inputs(1.3) == {'shoulder_m1': pytest.approx(0.3)}
+    h.received('shoulder_m1', 1.3)
+    assert h.late_inputs(1.3) == {} and dict(h.report(1.3).values)['late_inputs'] == ''

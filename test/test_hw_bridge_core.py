@@ -9,7 +9,8 @@ and independent of the machine's load:
   copied to the target: the motors do not move;
 * position mode: targets follow motor_setpoint at most at limits.velocity, a
   setpoint outside the motor limits is refused (the last good stays), a stale
-  one holds the position and fresh ones resume;
+  one is named late (its sender) after INPUT_LATE_S, holds the position after
+  command_timeout, and fresh ones resume;
 * effort mode: the drives enable in CSP (hold), switch to CST once torque
   commands are fresh, apply them (clamped at limits.torque; absurd ones
   refused) and fall back to holding in CSP when the commands go stale; a
@@ -79,7 +80,15 @@ def test_position_mode_rate_limit_refusal_and_hold():
     assert ls.core.drives[0].setpoint == 1.3               # the last good one stays
     held = ls.core.drives[0].target
     ls.core.set_setpoint(ls.t, {'shoulder_m1': 1.0})
-    ls.cycle(60)                                           # > command_timeout (0.1 s)
+    ls.cycle(20)                                           # 40 ms: on time
+    assert not any(d.late for d in ls.core.drives)
+    ls.cycle(10)                                           # 60 ms > INPUT_LATE_S
+    assert all(d.late for d in ls.core.drives)
+    assert not ls.core.drives[2].holding
+    late = [t for _, t in ls.core.events if 'late' in t]
+    assert late and 'elbow_m1: motor_setpoint late: 0.0' in ' '.join(late) \
+        and '(decoupler not answering)' in late[-1]
+    ls.cycle(30)                                           # > command_timeout (0.1 s)
     assert ls.core.drives[2].holding
     assert any('holding position' in text for _, text in ls.core.events)
     assert ls.core.drives[0].target == pytest.approx(1.0, abs=1e-9) or held

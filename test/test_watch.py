@@ -7,7 +7,8 @@ at most once per warn period; a real-time factor below 0.99 is warned about;
 a node silent for silence_timeout is stalled once, again only after it spoke
 and fell silent anew; one naming a stale input for stale_timeout is
 stalled once per run of staleness; a node that never reported is never
-judged; forget() starts a node afresh.
+judged; forget() starts a node afresh; an input a node names late is a
+warning line at once (not throttled), once per run of lateness.
 """
 
 from vsa_arm_bringup.watch import SuiteWatch
@@ -44,6 +45,23 @@ def test_missed_cycles_warn_above_one_percent_per_node_throttled():
     w.update(3.0, 'joint_sim', 1, '', values(990, 30))
     assert w.warnings(3.0) == []                               # throttled
     assert 'joint_sim 20 of 515' in w.warnings(12.0)[0]
+
+
+def test_a_late_input_is_a_line_at_once_naming_the_node_once_per_run():
+    w = SuiteWatch(['joint_sim'], warn_period=10.0)
+    w.update(0.0, 'joint_sim', 1, '', values(495, 10))
+    w.warnings(0.0)                                            # (the throttle now runs)
+    late = 'shoulder_m1 late: 0.052 s old (shoulder_m1_pid not answering)'
+    w.update(1.0, 'joint_sim', 1, late, {**values(500, 10), 'late_inputs': 'shoulder_m1'})
+    assert w.warnings(1.0) == [f'joint_sim: {late}']
+    w.update(1.1, 'joint_sim', 1, late, {**values(500, 10), 'late_inputs': 'shoulder_m1'})
+    assert w.warnings(1.1) == []                               # the same run of lateness
+    both = {**values(500, 10), 'late_inputs': 'shoulder_m1,elbow_m1'}
+    w.update(1.2, 'joint_sim', 1, 'both late', both)
+    assert w.warnings(1.2) == ['joint_sim: both late']         # a new one joined
+    w.update(1.3, 'joint_sim', 0, 'running', {**values(500, 10), 'late_inputs': ''})
+    w.update(1.4, 'joint_sim', 1, late, {**values(500, 10), 'late_inputs': 'shoulder_m1'})
+    assert w.warnings(1.4) == [f'joint_sim: {late}']           # late again
 
 
 def test_a_slow_simulation_is_warned_about():

@@ -6,10 +6,12 @@ node and decides:
 
 * ``loop()``: the plant's achieved step rate, its nominal rate and the
   real-time factor (simulated seconds per wall second), for the status line;
-* ``warnings(now)``: throttled lines when a node missed more than
-  MISSED_TOLERATED of its cycles since the last warning (the target: 99 %
-  of cycles on time; named per node) or the simulation ran slower than
-  real time;
+* ``warnings(now)``: a line at once when a node names an input *late*
+  (its sender stalled: "joint_sim: shoulder_m1 late: 0.052 s old
+  (shoulder_m1_pid not answering)", once until it is on time again), and
+  throttled lines when a node missed more than MISSED_TOLERATED of its
+  cycles since the last warning (the target: 99 % of cycles on time; named
+  per node) or the simulation ran slower than real time;
 * ``stalled(now)``: nodes that need the death policy, each named once until
   it recovers: one whose reports stopped for ``silence_timeout`` s (a hung
   process: a node reports on the steady clock even when simulated time
@@ -48,6 +50,7 @@ class NodeState:
     stale_since: float = None        # first report of the present run of stale inputs
     totals: tuple = None             # (cycles_total, missed_cycles_total) of the last report
     named: str = ''                  # the stall already reported ('' = none)
+    late: frozenset = frozenset()    # the late inputs it names
 
 
 class SuiteWatch:
@@ -62,6 +65,7 @@ class SuiteWatch:
         self._missed = {}                        # name -> [cycles, missed] since the last warning
         self._slow = None                        # lowest real-time factor since the last one
         self._next_warning = 0.0
+        self._late_lines = []                    # late inputs named since the last warnings()
 
     def update(self, now, name, level, message, values):
         """A report of node ``name`` (its values as {key: text})."""
@@ -78,6 +82,10 @@ class SuiteWatch:
                 counts[0] += max(totals[0] - node.totals[0], 0)
                 counts[1] += max(totals[1] - node.totals[1], 0)
             node.totals = totals
+        late = frozenset(n for n in values.get('late_inputs', '').split(',') if n)
+        if late - node.late:
+            self._late_lines.append(f'{name}: {message}')
+        node.late = late
         stale = level >= ERROR and values.get('stale_inputs')
         node.stale_since = (node.stale_since or now) if stale else None
         if not stale and node.named.startswith('stale'):
@@ -103,16 +111,16 @@ class SuiteWatch:
         return None
 
     def warnings(self, now):
-        """Lines to log now: missed cycles and a slow simulation since the last ones, at
-        most one batch per warn_period."""
+        """Lines to log now: inputs named late since the last call, and missed cycles and a
+        slow simulation since the last ones, at most one batch per warn_period."""
+        lines, self._late_lines = self._late_lines, []
         if now < self._next_warning:
-            return []
+            return lines
         missed = {n: (m, c + m) for n, (c, m) in self._missed.items()
                   if c + m >= JUDGED_CYCLES and m > MISSED_TOLERATED * (c + m)}
         if not missed and self._slow is None:
-            return []
+            return lines
         self._next_warning = now + self.warn_period
-        lines = []
         if missed:
             per_node = ', '.join(f'{n} {m:.0f} of {total:.0f}'
                                  for n, (m, total) in sorted(missed.items()))

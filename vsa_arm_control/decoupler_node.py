@@ -56,7 +56,7 @@ from .inputs import Rejections, Throttle, checked_joint_state
 from .model import MODEL_SCHEMA, ArmParams, arm_params_from
 from .parameters import Param, Schema
 from .plant_clock import REPEAT, UPDATE, WAIT, PlantClock
-from .rates import LOOP_RATE_HZ
+from .rates import INPUT_LATE_S, LOOP_RATE_HZ
 from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, \
     on_demand_publisher, read_float_array, read_joint_state, spin_nodes, stamp_parts
 from .ros_parameters import declare_schema, watch_parameters
@@ -130,7 +130,8 @@ class DecouplerNode(PolledInputs, Node):
         self.writers = WriterWatch(self, {'joint_states': None, 'motor_setpoint': 'own'})
         self.timer = None if on_stamps else self.create_timer(self.period, self._update)
         self.health = NodeHealth(self, LoopHealth(values['update_rate'], [
-            Input('joint_states', values['joint_states_timeout']), Input('joint_setpoint')]),
+            Input('joint_states', values['joint_states_timeout'], late=INPUT_LATE_S,
+                  source='the plant'), Input('joint_setpoint')]),
             clock=self._now if on_stamps else None)
 
     # --- parameters ---------------------------------------------------------

@@ -13,10 +13,13 @@ DiagnosticStatus named by the node's fully qualified name:
   time stands still still reports, and a silent node is a hung one;
 * at once when the level changes (OK -> WARN -> ERROR and back), checked at
   most every ``check_period`` s from the loop (``cycle``) and from the
-  node's own watchdog (``check``). A stalled input is thus named within
-  check_period plus the input's timeout. ERROR is also logged (and its end,
-  at info); WARN (an input awaited, missed cycles) only goes to
-  /diagnostics: the launcher's status line warns about it, throttled.
+  node's own watchdog (``check``), or when the set of *late* inputs changes
+  (health.Input.late). A stalled sender is thus named within check_period
+  plus the input's late age (or its timeout, without one). ERROR is also
+  logged (and its end, at info), and so is an input turning late (WARN,
+  at most once a second per input, and its return at info); other WARNs (an
+  input awaited, missed cycles) only go to /diagnostics: the launcher's
+  status line warns about them, throttled.
 
 ``extra(new_window)`` adds node-specific (key, value) pairs to each report
 (joint_sim: the real-time factor over the window, simulated time);
@@ -32,11 +35,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
 from .health import ERROR, LEVEL_NAMES
+from .inputs import Throttle
 from .ros_common import clock_ns
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
 REPORT_PERIOD_S = 1.0
 CHECK_PERIOD_S = 0.02
+LATE_LOG_PERIOD_S = 1.0
 
 
 def steady_clock() -> Clock:
@@ -48,17 +53,21 @@ class NodeHealth:
     """One LoopHealth of ``node``, published on /diagnostics (see the module docstring)."""
 
     def __init__(self, node, health, extra=None, input_clock=None, period=REPORT_PERIOD_S,
-                 check_period=CHECK_PERIOD_S, log=True, clock=None):
+                 check_period=CHECK_PERIOD_S, log=True, clock=None, log_late=None):
         self.node = node
         self.core = health
         self.extra = extra or (lambda new_window: ())
         self.input_clock = input_clock
         self.check_period = check_period
         self.log = log
+        self.log_late = log if log_late is None else log_late
         self.name = node.get_fully_qualified_name()
         self.clock = node.get_clock()
         self._clock_s = clock
         self.level = None                    # the last published level
+        self.late_inputs = ()                    # the late inputs last published
+        self._late_log = Throttle(LATE_LOG_PERIOD_S)
+        self._late_logged = set()            # late inputs whose warning was logged
         self._next_check = 0.0               # time.monotonic()
         self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.timer = node.create_timer(period, self.publish, clock=steady_clock())
@@ -80,8 +89,9 @@ class NodeHealth:
         """Publish at once if the level changed since the last report."""
         self._next_check = time.monotonic() + self.check_period
         now = self.now()
-        level, message = self.core.level(now, self._input_now(now))
-        if level != self.level:
+        input_now = self._input_now(now)
+        level, message = self.core.level(now, input_now)
+        if level != self.level or tuple(self.core.late_inputs(input_now)) != self.late_inputs:
             self.publish(new_window=False, judged=(level, message))
 
     def _input_now(self, now):
@@ -93,9 +103,12 @@ class NodeHealth:
         report = self.core.report(now, self._input_now(now), new_window, self.extra(new_window))
         if judged is not None and judged[0] != report.level:
             report = report._replace(level=judged[0], message=judged[1])
+        late = self.core.late_inputs(self._input_now(now))
         if self.log and report.level != self.level:
             self._log_change(report)
-        self.level = report.level
+        if self.log_late and tuple(late) != self.late_inputs:
+            self._log_late(late)
+        self.level, self.late_inputs = report.level, tuple(late)
         msg = DiagnosticArray()
         msg.header.stamp = self.clock.now().to_msg()
         msg.status = [DiagnosticStatus(
@@ -109,3 +122,13 @@ class NodeHealth:
             self.node.get_logger().error(text)
         elif self.level is not None and self.level >= ERROR:
             self.node.get_logger().info(text)
+
+    def _log_late(self, late):
+        logger = self.node.get_logger()
+        for name, age in late.items():
+            if name not in self.late_inputs and self._late_log.due(name, time.monotonic()):
+                logger.warning(self.core.inputs[name].late_text(age))
+                self._late_logged.add(name)
+        for name in self._late_logged - set(late):
+            logger.info(f'{name} on time again')
+            self._late_logged.discard(name)

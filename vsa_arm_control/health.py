@@ -18,7 +18,11 @@ achieved rate is counted.
 Inputs: each has a timeout [s] and the level it raises when its newest
 sample is older (ERROR for the loop's feedback: the node cannot do its job;
 WARN for a setpoint it holds). An input never received is "waiting" (WARN);
-one without a timeout only has its age reported.
+one without a timeout only has its age reported. An input sampled every
+cycle also has a ``late`` age [s], shorter than the timeout: older, it is
+named *late* (WARN) before the timeout's reaction, so that a stalled sender
+is named within ~late + the check period; ``source`` names that sender
+(e.g. the PID node of a motor's commands).
 
 Levels, the worst wins: ERROR for a ``fault`` the node sets or a stale
 ERROR input; WARN for a stale WARN input, an input still awaited, or missed
@@ -30,7 +34,7 @@ window in the loop's clock, the inputs in ``input_now``'s (joint_sim judges
 its commands in simulated time and its cycles in wall time).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from typing import NamedTuple, Optional
 
@@ -40,11 +44,19 @@ LEVEL_NAMES = ('OK', 'WARN', 'ERROR', 'STALE')
 
 @dataclass(frozen=True)
 class Input:
-    """One input of a loop: its name, its timeout [s] (None: age only), its level when stale."""
+    """One input of a loop: its name, its timeout [s] (None: age only), its level when stale,
+    the age [s] from which it is late (None: never), the node expected to send it."""
 
     name: str
     timeout: Optional[float] = None
     level: int = ERROR
+    late: Optional[float] = None
+    source: str = ''
+
+    def late_text(self, age) -> str:
+        """'<name> late: <age> s old (<source> not answering)'."""
+        sender = f' ({self.source} not answering)' if self.source else ''
+        return f'{self.name} late: {age:.3f} s old{sender}'
 
 
 class Report(NamedTuple):
@@ -99,7 +111,7 @@ class LoopHealth:
 
     def set_timeout(self, name, timeout):
         """A new timeout [s] for input ``name`` (a parameter changed)."""
-        self.inputs[name] = Input(name, timeout, self.inputs[name].level)
+        self.inputs[name] = replace(self.inputs[name], timeout=timeout)
 
     def received(self, name, t):
         """A sample of input ``name`` at ``t`` [s] (the inputs' clock)."""
@@ -115,6 +127,15 @@ class LoopHealth:
                 if age is not None and self.inputs[name].timeout is not None
                 and age > self.inputs[name].timeout]
 
+    def late_inputs(self, input_now):
+        """{name: age [s]} of the inputs older than their ``late`` age (stale ones too)."""
+        out = {}
+        for name, t in self.last_input.items():
+            late = self.inputs[name].late
+            if t is not None and late is not None and input_now - t > late:
+                out[name] = input_now - t
+        return out
+
     # --- judgement -------------------------------------------------------------------
 
     def level(self, now, input_now=None) -> tuple:
@@ -126,13 +147,15 @@ class LoopHealth:
         ages = self.ages(input_now)
         for name, age in ages.items():
             spec = self.inputs[name]
-            if spec.timeout is None:
+            if spec.timeout is None and spec.late is None:
                 continue
             if age is None:
                 problems.append((WARN, f'waiting for {name}'))
-            elif age > spec.timeout:
+            elif spec.timeout is not None and age > spec.timeout:
                 problems.append((spec.level, f'{name} stale: {age:.3f} s old (timeout '
                                  f'{spec.timeout:g} s)'))
+            elif spec.late is not None and age > spec.late:
+                problems.append((WARN, spec.late_text(age)))
         missed = self._window[2]
         if missed:
             problems.append((WARN, f'{missed} missed cycle{"s" if missed > 1 else ""} in the '
@@ -163,6 +186,7 @@ class LoopHealth:
                   ('late_cycles_total', self.late), ('missed_cycles_total', self.missed)]
         values += [(f'{name}_age_s', age) for name, age in self.ages(input_now).items()]
         values.append(('stale_inputs', ','.join(self.stale(input_now))))
+        values.append(('late_inputs', ','.join(self.late_inputs(input_now))))
         values += list(extra)
         if new_window:
             self._window = [0, 0, 0]

@@ -43,7 +43,7 @@ from .inputs import Rejections, Throttle
 from .motor_control import INPUT_RANGES, MotorController
 from .parameters import Param, Schema
 from .plant_clock import PlantClock
-from .rates import LOOP_PERIOD_S
+from .rates import INPUT_LATE_S, LOOP_PERIOD_S
 from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, \
     on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
 from .ros_parameters import PidParameters, declare_schema, watch_parameters
@@ -83,7 +83,8 @@ class MotorPidNode(PolledInputs, Node):
         # Its own log names a stale state already (MotorController.problems): log=False.
         self.health = NodeHealth(self, LoopHealth(1.0 / values['first_sample_dt'], [
             Input('motor_states', values['motor_state_timeout']),
-            Input('motor_setpoint', values['motor_setpoint_timeout'], WARN)]), log=False,
+            Input('motor_setpoint', values['motor_setpoint_timeout'], WARN, late=INPUT_LATE_S,
+                  source='decoupler')]), log=False, log_late=True,
             clock=(lambda: self._now_ns() * 1e-9) if self.plant_clock else None)
         self._configure(values, {'*'})
         self.gains = PidParameters(self, self.control.pid)

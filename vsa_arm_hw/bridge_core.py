@@ -31,6 +31,7 @@ Every controlword comes from cia402.command_towards: a legal step or a hold.
 import math
 
 from vsa_arm_control.model import MOTORS
+from vsa_arm_control.rates import INPUT_LATE_S
 from . import cia402 as ds
 from .cia402 import Goal, State
 from .estimation import RateEstimator, measure, zeroed_axes
@@ -238,7 +239,7 @@ class BridgeCore:
             d.mode = ds.MODE_CSP
         elif c.command_mode == 'position':
             fresh = now - d.setpoint_at <= c.command_timeout
-            self._note_hold(d, not fresh, 'motor_setpoint')
+            self._note_hold(d, not fresh, 'motor_setpoint', now - d.setpoint_at)
             if fresh:   # a late cycle moves the target by at most two periods' worth
                 self._shape(d, min(max(dt, 0.0), 2.0 * self._period))
             else:
@@ -259,7 +260,7 @@ class BridgeCore:
                 d.mode, d.target = ds.MODE_CSP, d.at_limit
             elif not d.holding:
                 d.mode, d.target = ds.MODE_CSP, actual
-            self._note_hold(d, not fresh, 'motor_command')
+            self._note_hold(d, not fresh, 'motor_command', now - d.effort_at)
         frames = [(lay.rpdo1.cob_id(d.node_id),
                    lay.rpdo1.pack(d.controlword, axis.counts(d.target), axis.permille(torque)))]
         # RPDO2 on a change, and again every status period while the drive shows another mode
@@ -281,7 +282,14 @@ class BridgeCore:
         d.target_rate = min(max(want, d.target_rate - dv), d.target_rate + dv)
         d.target += d.target_rate * dt
 
-    def _note_hold(self, d, hold, topic):
+    def _note_hold(self, d, hold, topic, age):
+        late = not hold and age > INPUT_LATE_S
+        if late != d.late:          # named before the timeout acts (its sender stalled?)
+            d.late = late
+            sender = 'decoupler' if topic == 'motor_setpoint' else f'{d.motor}_pid'
+            self._event('warn' if late else 'info',
+                        f'{d.motor}: {topic} late: {age:.3f} s old ({sender} not answering)'
+                        if late else f'{d.motor}: {topic} on time again')
         if hold != d.holding:
             d.holding = hold
             self._event('warn' if hold else 'info',

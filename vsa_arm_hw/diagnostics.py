@@ -3,7 +3,7 @@
 ``entries(core, stats, now)`` -> [(name, level, message, {key: value})] with
 level 0 OK, 1 WARN, 2 ERROR (diagnostic_msgs/DiagnosticStatus levels): one for
 the bridge (achieved rate, late and incomplete cycles, SYNC -> replies
-latency, trip, stale commands named, command ages) and one per drive (power
+latency, trip, stale and late commands named, command ages) and one per drive (power
 state, mode, error code 0x603F / last EMCY, NMT state from its heartbeat, age
 of its heartbeat, missed replies).
 """
@@ -26,18 +26,22 @@ def entries(core, stats, now, name='hardware_bridge'):
     c = core.config
     lat = list(stats.latencies)[-1000:]
     holding = [d.motor for d in core.drives if core.enabled and d.holding]
+    late = [d.motor for d in core.drives if core.enabled and d.late and not d.holding]
     ages = {}
     for d in core.drives:
         at = d.setpoint_at if c.command_mode == 'position' else d.effort_at
         ages[d.motor] = now - at
-    level = ERROR if core.trip else (WARN if holding or stats.late else OK)
+    topic = 'motor_setpoint' if c.command_mode == 'position' else 'motor_command'
+    level = ERROR if core.trip else (WARN if holding or late or stats.late else OK)
     if core.trip:
         message = f'halted: {core.trip} (call ~/recover)'
     elif not core.enabled:
         message = 'drives halted (inactive)'
     elif holding:
-        message = f'stale {"motor_setpoint" if c.command_mode == "position" else "motor_command"}'\
-                  f' for {holding}: holding position'
+        message = f'stale {topic} for {holding}: holding position'
+    elif late:
+        message = f'{topic} late for {late}: ' + ', '.join(
+            f'{m} {ages[m]:.3f} s old' for m in late)
     else:
         message = f'{c.command_mode} mode, following commands'
     bridge = {
@@ -51,6 +55,7 @@ def entries(core, stats, now, name='hardware_bridge'):
         'sync_to_replies_p50_us': f'{_percentile(lat, 50) * 1e6:.0f}',
         'sync_to_replies_p99_us': f'{_percentile(lat, 99) * 1e6:.0f}',
         'stale_inputs': ','.join(holding),
+        'late_inputs': ','.join(late),
         **{f'command_age_{m}_s': (f'{a:.3f}' if math.isfinite(a) else 'never')
            for m, a in ages.items()},
     }

@@ -80,6 +80,7 @@ from .sim_core import SimCore, sim_schema
 from .sim_diagnostics import SimHealth
 
 THROTTLE_S = 2.0
+LOCKSTEP_IDLE_CHECK_S = 0.02    # s (wall): lockstep, no step this long: judge command ages
 # motor_command: names, lengths and finite values here; the range (max_motor_effort) in the core
 COMMAND_FIELDS = {'effort': Bound(-math.inf, math.inf, 'N m', 'max_motor_effort')}
 STATUS_FIELDS = ('payload_upper_arm_tip', 'payload_forearm_tip', 'stop_torque_shoulder',
@@ -137,7 +138,9 @@ class JointSimNode(PolledInputs, Node):
                                           'motor_states': 'own'})
         wall = steady_clock()          # the clock source runs on wall time
         if self.lockstep:
-            self.create_timer(self._republish_period, self._on_idle, clock=wall)
+            self._last_republish = 0.0
+            self.create_timer(min(self._republish_period, LOCKSTEP_IDLE_CHECK_S), self._on_idle,
+                              clock=wall)
         else:
             self.create_timer(1.0 / self.core.step_rate, self._on_timer, clock=wall)
         self.health = SimHealth(self, self.core, self.lockstep, values['motor_command_timeout'])
@@ -198,7 +201,11 @@ class JointSimNode(PolledInputs, Node):
         self._step()
 
     def _on_idle(self):
-        if time.monotonic() - self._last_step_wall >= self._republish_period:
+        now = time.monotonic()
+        if now - self._last_step_wall >= LOCKSTEP_IDLE_CHECK_S:
+            self.health.waiting()                 # names a PID that stopped answering
+        if now - max(self._last_step_wall, self._last_republish) >= self._republish_period:
+            self._last_republish = now
             self._publish()
 
     def _step(self):

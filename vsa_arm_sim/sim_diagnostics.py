@@ -14,6 +14,7 @@ import time
 
 from vsa_arm_control.diagnostics import NodeHealth
 from vsa_arm_control.health import Input, LoopHealth
+from vsa_arm_control.rates import INPUT_LATE_S
 from .plant import MOTORS
 
 
@@ -26,7 +27,8 @@ class SimHealth:
         self.period_s = 1.0 / core.step_rate
         self.health = NodeHealth(
             node, LoopHealth(None if lockstep else core.step_rate,
-                             [Input(m, command_timeout) for m in MOTORS]),
+                             [Input(m, command_timeout, late=INPUT_LATE_S, source=f'{m}_pid')
+                              for m in MOTORS]),
             extra=self._extra, input_clock=None if lockstep else self._state_time)
         self._mark = (time.monotonic(), core.time_ns)    # start of the real-time window
 
@@ -42,6 +44,10 @@ class SimHealth:
     def stepped(self):
         self.health.core.fault = self.core.fault
         self.health.cycle()
+
+    def waiting(self):
+        """Lockstep, no step for a while: judge the command ages now (a stalled PID)."""
+        self.health.check()
 
     def configure(self, values):
         for motor in MOTORS:
