@@ -73,7 +73,8 @@
     elbow:
       stiffness: 5.0                # N m/rad
     collision:                      # collision reflex on the external torque estimate (docs/faults.md)
-      reaction: soften              # soften | hold | halt | none (report only)
+      reaction: soften              # soften | retract | hold | halt | none (report only)
+      retract_distance: 0.1         # rad, retract: how far a pushed joint backs off
       threshold: [2.5, 2.0]         # N m (shoulder, elbow); above an unmodelled 0.5 kg tip load
       debounce: 0.004               # s above the threshold before it counts
       release_time: 0.5             # s below half the threshold -> re-armed (0: decoupler/rearm only)

@@ -103,6 +103,18 @@ def test_reactions_turn_into_commands_until_rearmed(reaction, expected):
     assert monitor.apply(*commands) == ((0.5, -0.2), (6.0, 4.0), False)
 
 
+def test_retract_softens_and_backs_the_pushed_joints_off_along_the_push():
+    monitor = CollisionMonitor(CollisionConfig(threshold=(1.0, 0.5), debounce=0.0,
+                                               reaction='retract', retract_distance=0.1))
+    commands = ((0.5, -0.2), (6.0, 4.0), (3.3, 1.2))
+    # the elbow pushed negative (beyond half its threshold), the shoulder not at all
+    feed(monitor, [(0.0, 0.0), (0.2, -2.0)], q=(0.31, 0.07))
+    q, k, halt = monitor.apply(*commands)
+    assert q == pytest.approx((0.31, 0.07 - 0.1)) and k == (3.3, 1.2) and not halt
+    with pytest.raises(ValueError, match='q: the measured joint angles'):
+        CollisionMonitor(monitor.config).update(0.0, (5.0, 0.0))
+
+
 def test_clock_restart_restarts_the_timers():
     monitor = CollisionMonitor(CollisionConfig(threshold=(1.0, 1.0), debounce=0.005))
     feed(monitor, [(2.0, 0.0)] * 4, t0=10.0)
@@ -118,6 +130,7 @@ def test_clock_restart_restarts_the_timers():
     (CollisionConfig(debounce=-0.001), 'debounce'),
     (CollisionConfig(release_time=math.inf), 'release_time'),
     (CollisionConfig(reaction='explode'), 'reaction'),
+    (CollisionConfig(retract_distance=0.0), 'retract_distance'),
 ])
 def test_bad_configs_are_refused(config, field):
     with pytest.raises(ValueError, match=field):

@@ -8,8 +8,10 @@ re-arms only on request; a new collision config re-arms. On the headless arm:
 the paper's collision experiment (fig. 14: K_d 4 and 8 N m/rad, start 30 and
 60 deg, forearm vertical, tip driven onto a stiff sensor) is detected <= 10
 ms after contact; the first strike's peak is the same with and without the
-reflex (it is over before any reflex acts), the force afterwards is lower
-with it; no false alarm over the paper's tracking scenarios (figs. 6-11,
+reflex (it is over before any reflex acts), every strike from 50 ms after
+contact on (what the reflex can reach through the springs) is lower with
+soften and with retract, and retract leaves the sensor (no force pressing
+on); no false alarm over the paper's tracking scenarios (figs. 6-11,
 vsa_arm_bringup.reflex_check, quick runs) nor over the control targets' steps,
 sine and 0.5 kg tip load, while each push is detected and the arm is back at
 rest, re-armed, after it. In the suite: a
@@ -106,23 +108,49 @@ def test_hold_freezes_the_reference_and_halt_refuses_setpoints_in_the_decoupler(
     assert dec.collision.config.reaction == 'none' and not dec.collision.collided
 
 
+def test_retract_plans_the_reference_back_along_the_push_and_softens():
+    config = DecouplerConfig(collision=CollisionConfig(threshold=(1.0, 1.0), debounce=0.0,
+                                                       reaction='retract', release_time=0.0))
+    dec = Decoupler(P, config)
+    dec.start(0.0, (0.0, 0.0), (0.8, 0.8, 0.8, 0.8))
+    dec.set_joint_setpoint(0.0, (1.0, 0.0))
+    t, q = 0.0, [0.0, 0.0]
+    # the springs pull down (-3 N m) yet the arm moves up: pushed up, tau_ext > 0
+    while not dec.collision.collided:
+        t += 0.002
+        q[0] += 0.001
+        dec.update(t, q, (0.5, 0.0), (-3.0, 0.0))
+    at_event = q[0]
+    for _ in range(1000):                       # 2 s: the retreat is planned and done
+        t += 0.002
+        _, status, _ = dec.update(t, q, (0.0, 0.0), (0.0, 0.0))
+    assert dec.collision.monitor.event.torque > 0.0
+    assert status[0].q_command == pytest.approx(at_event + config.collision.retract_distance,
+                                                abs=1e-6)
+    assert status[1].q_command == pytest.approx(0.0, abs=1e-9)     # not pushed: holds
+    assert dec.collision.in_force == 'retract'
+
+
 @pytest.mark.parametrize('stiffness', ce.STIFFNESS)
 @pytest.mark.parametrize('start', ce.STARTS_DEG)
 def test_fig14_collision_is_detected_within_10_ms_and_the_reflex_lowers_the_push(stiffness,
                                                                               start):
-    without, soft = (ce.run(stiffness, start, r) for r in ('none', 'soften'))
+    without, soft, back = (ce.run(stiffness, start, r) for r in ('none', 'soften', 'retract'))
     print(f'\nK {stiffness:g} N m/rad, start {start:g} deg: contact at {soft.contact_time:.3f} s,'
           f' detected {1e3 * soft.detection_delay:.0f} ms after; first strike '
-          f'{without.first_peak:.0f} N / {1e3 * without.first_duration:.0f} ms; after it: '
-          f'peak {without.later_peak:.0f} -> {soft.later_peak:.0f} N, pressing '
-          f'{without.pressing:.1f} -> {soft.pressing:.1f} N (none -> soften)')
-    for impact in (without, soft):
+          f'{without.first_peak:.0f} N / {1e3 * without.first_duration:.0f} ms; from '
+          f'{1e3 * ce.REFLEX_REACH_S:.0f} ms on: peak {without.reach_peak:.0f} -> '
+          f'{soft.reach_peak:.0f} / {back.reach_peak:.0f} N, pressing {without.pressing:.1f} -> '
+          f'{soft.pressing:.1f} / {back.pressing:.1f} N (none -> soften / retract)')
+    for impact in (without, soft, back):
         assert impact.event_joint == 'shoulder'
         assert 0.0 <= impact.detection_delay <= 0.010
         assert 0.003 <= impact.first_duration <= 0.010            # the paper: ~6 ms
-    assert soft.first_peak == pytest.approx(without.first_peak, rel=1e-6)   # before any reflex
-    assert soft.later_peak <= without.later_peak * 1.02
+    for reflex in (soft, back):                                   # before any reflex acts:
+        assert reflex.first_peak == pytest.approx(without.first_peak, rel=1e-6)
+        assert reflex.reach_peak < 0.9 * without.reach_peak
     assert soft.pressing < 0.5 * without.pressing
+    assert back.pressing < 0.05 * without.pressing                # it left the sensor
 
 
 def test_in_the_suite_a_push_is_reported_and_halt_holds_until_rearmed():

@@ -18,6 +18,10 @@ Reaction, from the event until the monitor re-arms (``reaction``, and
 * ``soften``: every joint drops to the softest feasible stiffness (the caller
   passes it, e.g. the lower end of the decoupler's feasible interval), the
   position commands stay;
+* ``retract``: soften, and each joint pushed beyond its release threshold
+  backs off ``retract_distance`` [rad] along the push (the sign of its
+  external torque) from its measured position at the event, the others
+  hold there: the arm leaves the obstacle instead of pressing on, softly;
 * ``hold``: the position commands freeze at the measured position of the
   event (the arm stops pushing into the obstacle), stiffness unchanged;
 * ``halt``: stop: the caller zeroes the motors / quick-stops the drives.
@@ -30,7 +34,7 @@ the momentum observer on each new measured sample (q, q', tau_E) feeding
 the monitor, and the reaction in the terms of the decoupler's law: the
 stiffness to use per joint (soften; after a soften ends the stiffness comes
 back at the stiffness rate limit, never in a jump), whether to freeze the
-reference (hold, halt), whether setpoints are refused (halt: until re-armed
+reference (hold, halt) or plan it back (retract), whether setpoints are refused (halt: until re-armed
 on request; a halt never re-arms by itself).
 """
 
@@ -49,7 +53,8 @@ MAX_SAMPLE_GAP_S = 0.1     # s: a longer gap between samples restarts the observ
 # a delayed sample costs at most K_O x torque x (MAX_STEP_S - step).
 MAX_STEP_S = 0.005
 
-REACTIONS = ('none', 'soften', 'hold', 'halt')
+REACTIONS = ('none', 'soften', 'retract', 'hold', 'halt')
+SOFTENING = ('soften', 'retract')
 ARMED, COLLIDED = 'armed', 'collided'
 # Durations compare with this slack [s], so that 1 ms samples meet a 5 ms debounce on
 # the 5th sample despite rounding in t.
@@ -65,7 +70,7 @@ CollisionEvent = namedtuple('CollisionEvent', [
 
 Reaction = namedtuple('Reaction', [
     'kind',           # one of REACTIONS ('none' also while armed)
-    'hold_position',  # joint angles to hold [rad] (kind 'hold'), else None
+    'hold_position',  # joint angles to hold (hold) or back off to (retract) [rad], else None
 ])
 
 NO_REACTION = Reaction('none', None)
@@ -81,6 +86,7 @@ class CollisionConfig:
     release_time: float = 0.5          # s below release_threshold to re-arm; 0 = on request only
     reaction: str = 'soften'           # one of REACTIONS
     observer_gain: float = 100.0       # 1/s, K_O of CollisionReflex's momentum observer
+    retract_distance: float = 0.1      # rad, retract: how far each pushed joint backs off
 
     def release(self) -> tuple:
         """The release thresholds [N m] (the default: half of each threshold)."""
@@ -108,6 +114,10 @@ class CollisionConfig:
             v = getattr(self, name)
             if not (_real(v) and math.isfinite(v) and v >= 0.0):
                 errors.append(f'{name}: must be a finite time >= 0 s, got {v!r}')
+        if not (_real(self.retract_distance) and math.isfinite(self.retract_distance)
+                and self.retract_distance > 0.0):
+            errors.append(f'retract_distance: must be finite and > 0 rad, '
+                          f'got {self.retract_distance!r}')
         if not (_real(self.observer_gain) and math.isfinite(self.observer_gain)
                 and self.observer_gain > 0.0):
             errors.append(f'observer_gain: must be finite and > 0 1/s, got {self.observer_gain!r}')
@@ -184,11 +194,18 @@ class CollisionMonitor:
                 candidate, worst = j, abs(v) / limit
         if candidate is None:
             return None
-        if config.reaction == 'hold' and q is None:
-            raise ValueError('q: the measured joint angles are needed for the hold reaction')
+        if config.reaction in ('hold', 'retract') and q is None:
+            raise ValueError(f'q: the measured joint angles are needed for the '
+                             f'{config.reaction} reaction')
         self.state = COLLIDED
         self._below_since = None
-        hold = tuple(float(v) for v in q) if config.reaction == 'hold' else None
+        hold = None
+        if config.reaction == 'hold':
+            hold = tuple(float(v) for v in q)
+        elif config.reaction == 'retract':     # back off along the push, on the pushed joints
+            hold = tuple(float(qj) + math.copysign(config.retract_distance, v)
+                         if abs(v) > r else float(qj)
+                         for qj, v, r in zip(q, tau, self._release))
         self.reaction = Reaction(config.reaction, hold)
         self.event = CollisionEvent(self.joints[candidate], candidate, tau[candidate], t,
                                     config.reaction)
@@ -214,9 +231,9 @@ class CollisionMonitor:
         kind = self.reaction.kind
         q = tuple(q_command)
         k = tuple(stiffness_command)
-        if kind == 'soften':
+        if kind in SOFTENING:
             k = tuple(stiffness_min)
-        elif kind == 'hold':
+        if kind in ('hold', 'retract'):
             q = self.reaction.hold_position
         return q, k, kind == 'halt'
 
@@ -298,7 +315,7 @@ class CollisionReflex:
         """The K [N m/rad] joint ``joint`` uses: ``k`` normally, ``k_soft`` (the softest
         feasible) while a soften is in force, then at most the soft K plus ``rate``
         [N m/rad/s] times the time since it ended."""
-        if self.in_force == 'soften':
+        if self.in_force in SOFTENING:
             if self._soft is None:
                 self._soft = [math.inf] * len(self.monitor.joints)
             self._soft[joint] = k_soft

@@ -287,9 +287,12 @@ class Decoupler:
 
     def _collision_check(self, t, q, dq, tau_e, stamp):
         event = self.collision.update(t if stamp is None else stamp, q, dq, tau_e)
-        if event is not None and event.reaction in ('hold', 'halt'):
+        if event is not None and event.reaction in ('hold', 'halt', 'retract'):
             (_, _, _), (k_now, _) = self.reference.sample(t)
             self.reference = Reference(self.config.limits, t, q, k_now)
+            if event.reaction == 'retract':
+                self.reference.set_target(t, self.collision.monitor.reaction.hold_position,
+                                          k_now)
 
     def update(self, t, q, dq, tau_e=None, stamp=None):
         """One update at time t [s] with measured q [rad], q_dot [rad/s].

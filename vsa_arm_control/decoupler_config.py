@@ -87,8 +87,12 @@ CONFIG_SCHEMA = Schema([
           'where it is; 0 = setpoints latch', 's', low=0.0, high=3600.0),
     Param('collision.reaction', _COLLISION.reaction, 'what a detected collision does until '
           're-armed (decoupler/rearm or the release): soften (the softest feasible stiffness), '
-          'hold (the reference freezes at the measured position), halt (hold and refuse '
-          'setpoints until decoupler/rearm), none (report only)', choices=REACTIONS),
+          'retract (soften, and each pushed joint backs off collision.retract_distance along '
+          'the push), hold (the reference freezes at the measured position), halt (hold and '
+          'refuse setpoints until decoupler/rearm), none (report only)', choices=REACTIONS),
+    Param('collision.retract_distance', _COLLISION.retract_distance, 'retract: how far each '
+          'joint pushed beyond half its threshold backs off from where it was at the event',
+          'rad', low=0.0, low_open=True, high=0.5),
     Param('collision.threshold', list(_COLLISION.threshold), 'external torque estimate '
           '(momentum observer on q, q\', tau_E) above which a joint detects a collision',
           'N m', low=0.0, low_open=True, high=1000.0, length=2),
@@ -141,6 +145,6 @@ class DecouplerConfig:
         collision = CollisionConfig(
             threshold=tuple(v[c + 'threshold']), debounce=v[c + 'debounce'],
             release_time=v[c + 'release_time'], reaction=v[c + 'reaction'],
-            observer_gain=v[c + 'observer_gain'])
+            observer_gain=v[c + 'observer_gain'], retract_distance=v[c + 'retract_distance'])
         plain = {f.name: v[f.name] for f in fields(cls) if f.name not in ('limits', 'collision')}
         return cls(limits=limits, collision=collision, **plain)

@@ -7,14 +7,17 @@ elbow K 10 N m/rad); the tip is driven down onto a stiff sensor: a floor
 strike lasts about 6 ms as in the paper; 4 RK4 sub-steps per 1 ms step) at
 the height the tip has at q1 = 20 deg, the shoulder commanded to -20 deg
 (through the sensor) at the suite's reference limits. The decoupler's
-collision reflex (``collision.reaction``: none, soften, hold, halt) runs on
-the spring torque of each sample, as in the suite.
+collision reflex (``collision.reaction``: none, soften, retract, hold,
+halt) runs on the spring torque of each sample, as in the suite.
 
 Measured from the contact force and the reflex's events: the contact time
 (the first step with a force), the detection time after it, the first
 strike's peak force and duration, the largest force after the first strike
-(later strikes, the push), and the mean force from 0.2 to 1.0 s after contact
-(the arm pressing on towards its target).
+(later strikes, the push), the largest force from REFLEX_REACH_S after
+contact on (what a reflex can change: the first strike and the forearm's
+rebound onto the sensor ~30 ms later are the links' own inertia, decided
+before the springs can pass on anything the motors do), and the mean force
+from 0.2 to 1.0 s after contact (the arm pressing on towards its target).
 """
 
 from dataclasses import dataclass, replace
@@ -37,6 +40,9 @@ SENSOR = dict(stiffness=1.0e6, damping=5.0e6)
 SUBSTEPS = 4
 SETTLE_S = 3.0
 DURATION_S = 1.5
+# s after contact: before it the strikes are the links' own inertia (the first, and the
+# forearm's rebound ~30 ms later), which no reflex reaches through the springs
+REFLEX_REACH_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -51,6 +57,7 @@ class Impact:
     first_peak: float              # N, the first strike's peak force
     first_duration: float          # s, the first strike's length
     later_peak: float              # N, the largest force after the first strike
+    reach_peak: float              # N, the largest force from REFLEX_REACH_S after contact on
     pressing: float                # N, mean force 0.2 .. 1.0 s after contact
     event_joint: str
 
@@ -92,7 +99,7 @@ def run(stiffness, start_deg, reaction='soften', collision: CollisionConfig = No
 def _measure(stiffness, start_deg, reaction, t, force, event, t0):
     touching = np.nonzero(force > 0.0)[0]
     if len(touching) == 0:
-        return Impact(stiffness, start_deg, reaction, None, None, 0.0, 0.0, 0.0, 0.0,
+        return Impact(stiffness, start_deg, reaction, None, None, 0.0, 0.0, 0.0, 0.0, 0.0,
                       event.joint if event else None)
     i = int(touching[0])
     j = i
@@ -100,14 +107,16 @@ def _measure(stiffness, start_deg, reaction, t, force, event, t0):
         j += 1
     contact = float(t[i])
     window = (t > contact + 0.2) & (t < contact + 1.0)
+    reach = t >= contact + REFLEX_REACH_S
     return Impact(stiffness, start_deg, reaction, contact,
                   None if event is None else event.time - t0 - contact,
                   float(force[i:j].max()), float(t[j - 1] - t[i]),
                   float(force[j:].max()) if j < len(force) else 0.0,
+                  float(force[reach].max()) if reach.any() else 0.0,
                   float(force[window].mean()) if window.any() else 0.0,
                   event.joint if event else None)
 
 
-def table(reactions=('none', 'soften', 'hold')):
+def table(reactions=('none', 'soften', 'retract', 'hold')):
     """Every (K_d, start, reaction) of the experiment: [Impact]."""
     return [run(k, s, r) for k in STIFFNESS for s in STARTS_DEG for r in reactions]
