@@ -80,8 +80,7 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
             executor.add_node(node)
         # A bounded spin_once loop, not executor.spin(): this rclpy's
         # EventsExecutor.spin() runs no callbacks in a console-script process and
-        # ignores signals, while spin_once() runs at full rate (measured: a 1 kHz
-        # timer, 2614 calls in 2.6 s).
+        # ignores signals, while spin_once() runs at full rate.
         while not stop:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -279,7 +278,7 @@ def read_float_array(raw: bytes):
 
 def clock_ns(clock) -> int:
     """``clock.now().nanoseconds`` (ROS or sim time) without building an rclpy
-    Time: 1.4 us instead of 6 us, which counts in a 1 kHz callback."""
+    Time (a few times cheaper, and it is read in every loop callback)."""
     return clock.handle.get_now().nanoseconds
 
 

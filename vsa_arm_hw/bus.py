@@ -20,8 +20,8 @@ INTERFACES = ('socketcan', 'virtual', 'udp_multicast', 'pcan', 'kvaser', 'slcan'
 
 class CopyingVirtualBus(VirtualBus):
     """python-can's virtual bus, copying a sent frame per receiver with a new Message
-    instead of copy.deepcopy (~6 us instead of ~50 us here: at four drives and
-    500 Hz that is 0.2 core less). Shares the channels of VirtualBus."""
+    instead of copy.deepcopy (far cheaper, and the bus carries a frame per drive
+    every cycle; docs/benchmarks.md). Shares the channels of VirtualBus."""
 
     def send(self, msg, timeout=None):
         self._check_if_open()

@@ -192,7 +192,7 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
 class BridgeReports:
     """The bridge's bus events in the log and its status on /diagnostics (1 Hz, and at
     once on a warning or an error). Events come from the bus threads and are logged on
-    a thread of their own: an rclpy log call costs ~0.1-1 ms (it looks up its caller's
+    a thread of their own: an rclpy log call is slow (it looks up its caller's
     source) and the bus threads have a 2 ms cycle to keep."""
 
     def __init__(self, node):
