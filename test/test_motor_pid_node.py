@@ -12,7 +12,8 @@ last setpoint without velocity feed-forward; bad input is rejected and the
 last good input stays; the setpoint is polled: the state that follows a new
 setpoint takes it; /diagnostics counts the answered states and names a stale
 motor_states (ERROR); the PIDs of one process decode equal bytes once, and
-each judges only its own entry (NaN, range, repeated name). The rules
+each judges only its own entry (NaN, range, repeated name); OwnEntry's quick
+check of a message with known names agrees with own_entries. The rules
 themselves: test_motor_control.py.
 
 Lockstep, no timing assertions: each state carries a unique stamp and the
@@ -367,3 +368,45 @@ def test_the_pids_of_a_process_decode_each_message_once_and_judge_their_own_entr
         joint_state(['elbow_m1', 'elbow_m1'], [0.1, 0.2])))
     with pytest.raises(ValueError, match=r"name: 2 entries for 'elbow_m1'"):
         motor_pid_node.own_entries(twice, 'elbow_m1', ranges)
+
+
+@pytest.mark.parametrize('names, position, velocity, effort', [
+    (MOTORS, [0.1, 0.2, 0.3, 0.4], [], []),
+    (MOTORS, [0.1, 0.2, 0.3, 0.4], [1.0, 2.0, 3.0, 4.0], [0.5, 0.5, 0.5, 0.5]),
+    (MOTORS, [math.nan, 0.2, 0.3, 0.4], [math.inf] * 4, []),   # others' NaN: not ours
+    (MOTORS, [0.1, 0.2, math.nan, 0.4], [], []),
+    (MOTORS, [0.1, 0.2, math.inf, 0.4], [], []),
+    (MOTORS, [0.1, 0.2, -100.5, 0.4], [], []),
+    (MOTORS, [0.1, 0.2, 100.0, 0.4], [0.0, 0.0, 1000.0, 0.0], [0.0, 0.0, -60.0, 0.0]),
+    (MOTORS, [0.1, 0.2, 0.3, 0.4], [0.0, 0.0, -math.inf, 0.0], []),
+    (MOTORS, [0.1, 0.2, 0.3, 0.4], [], [0.0, 0.0, 60.1, 0.0]),
+    (MOTORS, [0.1, 0.2, 0.3], [], []),                         # a length mismatch
+    (MOTORS, [0.1, 0.2, 0.3, 0.4], [0.0] * 5, []),
+    (MOTORS, [0.1, 0.2, 0.3, 0.4], [], [0.0] * 3),
+    (MOTORS, [], [0.0] * 4, []),
+    (['elbow_m1', 'shoulder_m1'], [0.3, 0.1], [], []),         # other names, other index
+    (['elbow_m1', 'elbow_m1'], [0.3, 0.1], [], []),
+    (['shoulder_m1'], [0.1], [], []),
+])
+def test_own_entry_reads_what_own_entries_accepts_and_refuses_with_its_reason(
+        names, position, velocity, effort):
+    from rclpy.serialization import serialize_message
+    from vsa_arm_control.motor_control import INPUT_RANGES
+    for topic in INPUT_RANGES:
+        entry = motor_pid_node.OwnEntry(topic, MOTOR)
+        # first a good message with the usual names, so the quick check is the one used
+        good = joint_state(MOTORS, [0.0] * 4, stamp=None)
+        assert entry.read(serialize_message(good))[1] == 0.0
+        msg = joint_state(names, position, velocity, effort)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345
+        raw = serialize_message(msg)
+        try:
+            expected = (12_000_000_345, *motor_pid_node.own_entries(
+                motor_pid_node.shared_decode(topic, raw), MOTOR, INPUT_RANGES[topic], topic))
+        except ValueError as exc:
+            with pytest.raises(ValueError) as refused:
+                entry.read(raw)
+            assert str(refused.value) == str(exc)
+        else:
+            assert entry.read(raw) == expected
+            assert entry.read(bytes(bytearray(raw))) == expected      # and again, quickly

@@ -292,3 +292,29 @@ def test_reset_zeroes_everything_or_keeps_the_integral():
     assert pid.output == 0.0 and pid.i_term == pytest.approx(3.0)
     pid.reset()
     assert pid.output == 0.0 and pid.i_term == 0.0
+
+
+@pytest.mark.parametrize('sample, field', [
+    (dict(setpoint=math.inf, measurement=-math.inf), 'setpoint'),     # opposite infinities
+    (dict(feedforward=math.nan), 'feedforward'),
+    (dict(measured_velocity=-math.inf), 'measured_velocity'),
+    (dict(setpoint=True), 'setpoint'),                                 # a bool is no number
+    (dict(dt=0), 'dt'),
+    (dict(setpoint='1.0'), 'setpoint'),
+])
+def test_a_sample_is_refused_whatever_the_types_of_its_values(sample, field):
+    pid = pid_with()
+    values = dict(setpoint=1.0, measurement=0.0, dt=0.01, setpoint_velocity=0.0,
+                  measured_velocity=None, feedforward=0.0)
+    values.update(sample)
+    assert pid.update(**values) == 0.0 and pid.rejected.startswith(field)
+
+
+def test_finite_values_are_accepted_whatever_their_types_or_their_sum():
+    # ints, numpy floats and values whose sum overflows are finite numbers all the same
+    import numpy as np
+    assert pid_with().update(1, 0, 1) == 2.0                              # p = 2
+    assert pid_with().update(np.float64(1.0), 0.0, 0.01) == 2.0
+    big = pid_with()
+    assert big.update(1e308, 1e308 - 1e292, 0.01, 0.0, 1e308) == 100.0       # u_clamp_max
+    assert big.rejected is None

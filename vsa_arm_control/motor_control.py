@@ -81,27 +81,30 @@ class MotorController:
         stamped stamp_ns (0 = unstamped: the receipt time is used)."""
         self._state_ns = now_ns
         answered = stamp_ns
-        stamp_ns = stamp_ns if stamp_ns > 0 else now_ns
-        if self.setpoint_value is None:
+        if stamp_ns <= 0:
+            stamp_ns = now_ns
+        setpoint = self.setpoint_value
+        if setpoint is None:
             return MotorCommand(answered, 0.0)
-        if stamp_ns == self._last_stamp_ns:
-            return MotorCommand(answered, self.pid.output)
-        theta_d, velocity_d, effort = self.setpoint_value
+        last_ns = self._last_stamp_ns
+        pid = self.pid
+        if stamp_ns == last_ns:
+            return MotorCommand(answered, pid.output)
+        theta_d, velocity_d, effort = setpoint
         if now_ns - self._setpoint_ns > self.setpoint_timeout_ns:
             if not self._holding:
                 self._holding = True
                 self.problems.append(('stale_setpoint', 'motor_setpoint older than '
                                       f'setpoint_timeout: holding {theta_d:.4f} rad'))
             velocity_d = 0.0
-        dt = self.nominal_dt if self._last_stamp_ns is None else \
-            (stamp_ns - self._last_stamp_ns) * 1e-9
-        self.pid.update(theta_d, position, dt, velocity_d, velocity, effort)
-        if self.pid.rejected:
+        dt = self.nominal_dt if last_ns is None else (stamp_ns - last_ns) * 1e-9
+        torque = pid.update(theta_d, position, dt, velocity_d, velocity, effort)
+        if pid.rejected:
             self.problems.append(('sample', f'sample skipped, last torque kept: '
-                                  f'{self.pid.rejected} (motor_states stamps must increase)'))
+                                  f'{pid.rejected} (motor_states stamps must increase)'))
         else:
             self._last_stamp_ns = stamp_ns
-        return MotorCommand(answered, self.pid.output)
+        return MotorCommand(answered, torque)
 
     def on_watchdog(self, now_ns) -> Optional[str]:
         """Periodic check; returns a problem text when the state just went stale."""

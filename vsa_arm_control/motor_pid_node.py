@@ -44,7 +44,7 @@ from .motor_control import INPUT_RANGES, MotorController
 from .parameters import Param, Schema
 from .plant_clock import PlantClock
 from .rates import LOOP_PERIOD_S
-from .ros_common import PolledInputs, clock_ns, float_array, latest_value_qos, \
+from .ros_common import PolledInputs, float_array, latest_value_qos, \
     on_demand_publisher, read_joint_state, spin_nodes, stamp_parts
 from .ros_parameters import PidParameters, declare_schema, watch_parameters
 from .wire import JointStateEncoder
@@ -79,6 +79,7 @@ class MotorPidNode(PolledInputs, Node):
         self.motor = values['motor']
         self.plant_clock = PlantClock() if values['time_source'] == 'motor_states' else None
         self.control = MotorController()
+        self._clock_now = self.get_clock().handle.get_now     # ros_common.clock_ns, bound once
         self._watchdog = None
         # Its own log names a stale state already (MotorController.problems): log=False.
         self.health = NodeHealth(self, LoopHealth(1.0 / values['first_sample_dt'], [
@@ -89,6 +90,9 @@ class MotorPidNode(PolledInputs, Node):
         self.gains = PidParameters(self, self.control.pid)
         watch_parameters(self, SCHEMA, self._configure)
         self.rejections = Rejections(WARN_PERIOD_S)
+        self._state_entry = OwnEntry('motor_states', self.motor)
+        self._setpoint_entry = OwnEntry('motor_setpoint', self.motor)
+        self._setpoint_sample = None        # taken, not applied yet (_take_setpoint)
         self._warnings = Throttle(WARN_PERIOD_S)    # one per kind of warning
         self.writers = WriterWatch(self, {'motor_setpoint': None, 'motor_states': None,
                                           'motor_command': None})
@@ -116,7 +120,7 @@ class MotorPidNode(PolledInputs, Node):
             self._watchdog = self.create_timer(period, self._on_watchdog)
 
     def _now_ns(self):
-        return self.plant_clock.now_ns if self.plant_clock else clock_ns(self.get_clock())
+        return self.plant_clock.now_ns if self.plant_clock else self._clock_now().nanoseconds
 
     def _warn(self, key, text):
         """A warning throttled per problem kind."""
@@ -127,51 +131,59 @@ class MotorPidNode(PolledInputs, Node):
     def rejected_counts(self):
         return {t: self.rejections.counts.get(t, 0) for t in INPUT_RANGES}
 
-    def _own_sample(self, raw, topic):
-        """(stamp [ns], position, velocity or None, effort or 0) of this motor, or None."""
-        ranges = INPUT_RANGES[topic]
-        try:
-            msg = shared_decode(topic, raw)
-            position, velocity, effort = own_entries(msg, self.motor, ranges, topic)
-            return msg.stamp_ns, position, velocity, effort or 0.0
-        except ValueError as exc:
-            if self.rejections.refuse(topic, exc, time.monotonic()):
-                self.get_logger().warning(f'{self.motor}: {topic} rejected, last good kept: '
-                                          f'{exc}')
-            return None
+    def _refuse(self, topic, exc):
+        """Count a refused message; a warning, throttled per topic."""
+        if self.rejections.refuse(topic, exc, time.monotonic()):
+            self.get_logger().warning(f'{self.motor}: {topic} rejected, last good kept: {exc}')
 
     def _on_setpoint(self, raw):
-        sample = self._own_sample(raw, 'motor_setpoint')
+        # Polled: the callback that took it applies the newest good one (_take_setpoint).
+        try:
+            self._setpoint_sample = self._setpoint_entry.read(raw)
+        except ValueError as exc:
+            self._refuse('motor_setpoint', exc)
+
+    def _take_setpoint(self, now_ns):
+        """Take what waits on motor_setpoint; the newest good one is the setpoint from now_ns."""
+        self.take_polled(self._setpoint_sub)
+        sample = self._setpoint_sample
         if sample is not None:
+            self._setpoint_sample = None
             _, position, velocity, effort = sample
-            now_ns = self._now_ns()
-            self.control.set_setpoint(now_ns, position, velocity or 0.0, effort)
+            self.control.set_setpoint(now_ns, position, velocity or 0.0, effort or 0.0)
             self.health.received('motor_setpoint', now_ns * 1e-9)
 
     def _on_state(self, raw):
-        sample = self._own_sample(raw, 'motor_states')
+        try:
+            sample = self._state_entry.read(raw)
+        except ValueError as exc:
+            self._refuse('motor_states', exc)
+            sample = None
         if sample is not None and self.plant_clock:
             self.plant_clock.tick(sample[0])   # the plant's time, before the setpoint is taken
-        self.take_polled(self._setpoint_sub)
+        now_ns = self._now_ns()                # one time for the setpoint and the state
+        self._take_setpoint(now_ns)
         if sample is None:
             return
-        stamp_ns, position, velocity, _ = sample
-        now_ns = self._now_ns()
-        command = self.control.on_state(now_ns, stamp_ns, position, velocity)
-        if self.control.setpoint_value is not None:    # before the first: no command at all
+        control = self.control
+        command = control.on_state(now_ns, sample[0], sample[1], sample[2])
+        if control.setpoint_value is not None:    # before the first: no command at all
             self.command_pub.publish(self._command.encode(*stamp_parts(command.stamp_ns),
                                                           (command.torque,)))
         if self.pid_state_listeners.count:
-            self.state_pub.publish(float_array(self.control.pid.terms,
+            self.state_pub.publish(float_array(control.pid.terms,
                                                label=','.join(PID_STATE_FIELDS)))
-        self.health.received('motor_states', now_ns * 1e-9)
-        self.health.cycle(now_ns * 1e-9)
-        self._report()
+        t = now_ns * 1e-9
+        self.health.received('motor_states', t)
+        self.health.cycle(t)
+        if control.problems:
+            self._report()
 
     def _on_watchdog(self):
+        now_ns = self._now_ns()
         if self.plant_clock is None or self.plant_clock.now_ns:   # plant time: once it has one
-            self.take_polled(self._setpoint_sub)
-        self.control.on_watchdog(self._now_ns())
+            self._take_setpoint(now_ns)
+        self.control.on_watchdog(now_ns)
         self.health.check()
         self._report()
 
@@ -227,6 +239,45 @@ def own_entries(msg, name, ranges=None, topic=''):
 
 def _where(topic, field):
     return f'{topic}.{field}' if topic else field
+
+
+class OwnEntry:
+    """One motor's entry of a serialized JointState topic, checked against INPUT_RANGES.
+
+    ``read(raw)`` -> (stamp [ns], position, velocity or None, effort or None), or
+    ValueError naming the problem (own_entries). A message with the names last
+    accepted is checked by index: its lengths, and each value against its bound,
+    which also refuses NaN and inf (the bounds are finite). Any other message, and
+    any refusal, goes through own_entries, so the reasons are its own.
+    """
+
+    FIELDS = ('position', 'velocity', 'effort')
+
+    def __init__(self, topic, motor):
+        self.topic, self.motor = topic, motor
+        self.ranges = INPUT_RANGES[topic]
+        bounds = [self.ranges[field] for field in self.FIELDS]
+        if not all(math.isfinite(b.low) and math.isfinite(b.high) for b in bounds):
+            raise ValueError(f'{topic}: the index check needs finite bounds')
+        self._bounds = tuple(x for b in bounds for x in (b.low, b.high))
+        self._names = None          # the names of the last accepted message
+        self._index = -1            # the motor's index in them
+
+    def read(self, raw):
+        msg = shared_decode(self.topic, raw)
+        names = msg.name
+        if names == self._names:
+            i, n = self._index, len(names)
+            position, velocity, effort = msg.position, msg.velocity, msg.effort
+            p_low, p_high, v_low, v_high, e_low, e_high = self._bounds
+            if len(position) == n and p_low <= position[i] <= p_high and (
+                    not velocity or len(velocity) == n and v_low <= velocity[i] <= v_high) \
+                    and (not effort or len(effort) == n and e_low <= effort[i] <= e_high):
+                return (msg.stamp_ns, position[i], velocity[i] if velocity else None,
+                        effort[i] if effort else None)
+        position, velocity, effort = own_entries(msg, self.motor, self.ranges, self.topic)
+        self._names, self._index = names, names.index(self.motor)
+        return msg.stamp_ns, position, velocity, effort
 
 
 def main(args=None):

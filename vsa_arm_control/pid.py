@@ -207,7 +207,7 @@ class PidTerms(NamedTuple):
 
 
 def _clamp(value, low, high):
-    return min(max(value, low), high)
+    return low if value < low else high if value > high else value   # min(max()), faster
 
 
 class Pid:
@@ -325,6 +325,14 @@ class Pid:
 def _input_problem(setpoint, measurement, dt, setpoint_velocity, measured_velocity,
                    feedforward=0.0):
     """Why a sample cannot be used, or None."""
+    # The usual sample, all floats: a sum of floats is finite only if each one is (a
+    # sum that overflows falls through to the checks one by one, which accept it).
+    if type(setpoint) is type(measurement) is type(dt) is type(setpoint_velocity) \
+            is type(feedforward) is float and dt > 0.0 \
+            and math.isfinite(setpoint + measurement + dt + setpoint_velocity + feedforward) \
+            and (measured_velocity is None or type(measured_velocity) is float
+                 and math.isfinite(measured_velocity)):
+        return None
     if not _is_number(dt) or dt <= 0.0:
         return f'dt: must be a finite number > 0 s, got {dt!r}'
     for name, value in (('setpoint', setpoint), ('measurement', measurement),
