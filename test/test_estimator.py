@@ -9,7 +9,8 @@ joint_states.effort; a sample that does not advance changes nothing, a long
 gap restarts the observer. In the running suite (SuiteHarness, the estimator
 is one of its nodes) estimated/stiffness is within 2 % of joint_stiffness and
 estimated/external_torque within 5 % of the external_torque the simulator
-applies, once at rest; bad input is refused naming the field.
+applies, once at rest; bad input is refused naming the field. The node's quick
+input check (estimator_node.checked_fields) agrees with inputs.checked_joint_state.
 """
 
 import math
@@ -133,3 +134,38 @@ def test_in_the_suite_estimates_match_the_simulator():
             return 'spring_tension' in estimator.rejections.last
         assert arm.spin_until(refused, 10.0)
         assert 'spring_tension.data' in estimator.rejections.last['spring_tension']
+
+
+@pytest.mark.parametrize('names, position, velocity, effort', [
+    (('shoulder', 'elbow'), (0.1, 0.2), (0.3, 0.4), ()),
+    (('shoulder', 'elbow'), (0.1, 0.2), (0.3, 0.4), (1.0, -1.0)),
+    (('elbow', 'shoulder'), (0.1, 0.2), (0.3, 0.4), ()),             # another order
+    (('shoulder', 'elbow'), (0.1, math.nan), (0.3, 0.4), ()),
+    (('shoulder', 'elbow'), (0.1, 0.2), (math.inf, 0.4), ()),
+    (('shoulder', 'elbow'), (0.1, 3.2), (0.3, 0.4), ()),             # beyond pi
+    (('shoulder', 'elbow'), (0.1, 0.2), (), ()),                     # velocity required
+    (('shoulder', 'elbow'), (0.1, 0.2), (0.3, 0.4), (1.0,)),
+    (('shoulder', 'elbow'), (0.1, 0.2), (0.3, 0.4), (1.0, 1001.0)),
+    (('shoulder',), (0.1,), (0.3,), ()),
+    (('shoulder', 'shoulder'), (0.1, 0.2), (0.3, 0.4), ()),
+])
+def test_the_quick_input_check_agrees_with_checked_joint_state(names, position, velocity,
+                                                               effort):
+    from vsa_arm_control.estimator import INPUT_RANGES
+    from vsa_arm_control.estimator_node import checked_fields
+    from vsa_arm_control.inputs import checked_joint_state
+    from vsa_arm_control.wire import JointStateData
+    msg = JointStateData(1, 2, '', names, position, velocity, effort)
+    args = ('joint_states', msg, model.JOINTS, INPUT_RANGES['joint_states'],
+            ('position', 'velocity'))
+    try:
+        slow = checked_joint_state(*args)
+    except ValueError as exc:
+        with pytest.raises(ValueError) as refused:
+            checked_fields(*args)
+        assert str(refused.value) == str(exc)
+    else:
+        expected = {f: tuple(slow[f][j] for j in model.JOINTS) if f in slow else None
+                    for f in ('position', 'velocity', 'effort')}
+        assert {f: tuple(v) if v is not None else None
+                for f, v in checked_fields(*args).items()} == expected

@@ -164,9 +164,9 @@ class MomentumObserver:
         if not dt > 0.0:
             raise ValueError(f'dt must be > 0 s, got {dt}')
         self._model_terms = terms
-        r = self.residual
-        integral = tuple(self.integral[j] + (0.5 * (terms[j] + last[j]) + r[j]) * dt
-                         for j in range(2))
+        r, before = self.residual, self.integral
+        integral = (before[0] + (0.5 * (terms[0] + last[0]) + r[0]) * dt,
+                    before[1] + (0.5 * (terms[1] + last[1]) + r[1]) * dt)
         self.integral = integral
         self.residual = (self.gain[0] * (p[0] - integral[0]),
                          self.gain[1] * (p[1] - integral[1]))

@@ -21,6 +21,7 @@ message is counted in ``rejections`` with a throttled warning naming the
 topic and field, and the last good value stays.
 """
 
+import array
 import time
 
 from rclpy.node import Node
@@ -61,6 +62,9 @@ class EstimatorNode(PolledInputs, Node):
         self._inputs, self._timer = [], None   # only while the outputs are wanted
         self.outputs = {topic: on_demand_publisher(self, Float64MultiArray, topic)
                         for topic in OUTPUTS}
+        # One message per output, its layout fixed: each update only sets the data.
+        self._messages = {topic: estimate_message([(0.0,) * len(JOINTS)] * len(labels), labels)
+                          for topic, labels in LABELS.items()}
         self.writers = WriterWatch(self, {'joint_states': None, 'motor_states': None})
         self.create_timer(DEMAND_CHECK_S, self._on_demand, clock=steady_clock())
 
@@ -112,30 +116,30 @@ class EstimatorNode(PolledInputs, Node):
         """Take a joint_states sample; its stamp [ns], or None when it is refused."""
         try:
             msg = read_joint_state(raw)
-            got = checked_joint_state('joint_states', msg, JOINTS, INPUT_RANGES['joint_states'],
-                                      ('position', 'velocity'))
+            got = checked_fields('joint_states', msg, JOINTS, INPUT_RANGES['joint_states'],
+                                 ('position', 'velocity'))
         except ValueError as err:
             self._refuse('joint_states', err)
             return None
-        effort = got.get('effort')
-        self._sample = (msg.stamp_ns * 1e-9, [got['position'][j] for j in JOINTS],
-                        [got['velocity'][j] for j in JOINTS],
-                        [effort[j] for j in JOINTS] if effort else None)
-        return msg.stamp_ns
+        stamp_ns = msg.stamp_ns
+        self._sample = (stamp_ns * 1e-9, got['position'], got['velocity'], got['effort'])
+        return stamp_ns
 
     def _on_motor_states(self, raw):
         try:
-            got = checked_joint_state('motor_states', read_joint_state(raw), MOTORS,
-                                      INPUT_RANGES['motor_states'])
+            got = checked_fields('motor_states', read_joint_state(raw), MOTORS,
+                                 INPUT_RANGES['motor_states'])
         except ValueError as err:
             self._refuse('motor_states', err)
             return
-        self.core.motor_angles = [got['position'][m] for m in MOTORS]
+        self.core.motor_angles = got['position']
 
     def _on_tensions(self, raw):
         try:
-            self.core.tensions = checked_array('spring_tension', read_float_array(raw), MOTORS,
-                                               INPUT_RANGES['spring_tension']['data'])
+            values = read_float_array(raw)
+            bound = INPUT_RANGES['spring_tension']['data']
+            self.core.tensions = values if len(values) == len(MOTORS) and \
+                _within(values, bound) else checked_array('spring_tension', values, MOTORS, bound)
         except ValueError as err:
             self._refuse('spring_tension', err)
 
@@ -149,14 +153,19 @@ class EstimatorNode(PolledInputs, Node):
         if estimates is None:
             return
         self.latest = estimates
-        stiffness = (estimates.stiffness_tensions, estimates.stiffness_motor_angles)
-        for topic, values, labels in (
-                (OUTPUTS[0], stiffness, ('tensions', 'motor_angles')),
-                (OUTPUTS[1], (estimates.spring_torque,), ('tensions',)),
-                (OUTPUTS[2], (estimates.external_torque,), ('momentum_observer',))):
+        for topic, rows in ((OUTPUTS[0], (estimates.stiffness_tensions,
+                                          estimates.stiffness_motor_angles)),
+                            (OUTPUTS[1], (estimates.spring_torque,)),
+                            (OUTPUTS[2], (estimates.external_torque,))):
             publisher, listeners = self.outputs[topic]
-            if listeners.count and all(v is not None for v in values):
-                publisher.publish(estimate_message(values, labels))
+            if listeners.count and None not in rows:
+                msg = self._messages[topic]
+                msg.data = array.array('d', [v for row in rows for v in row])
+                publisher.publish(msg)
+
+
+LABELS = {OUTPUTS[0]: ('tensions', 'motor_angles'), OUTPUTS[1]: ('tensions',),
+          OUTPUTS[2]: ('momentum_observer',)}
 
 
 def estimate_message(rows, labels) -> Float64MultiArray:
@@ -169,6 +178,36 @@ def estimate_message(rows, labels) -> Float64MultiArray:
         MultiArrayDimension(label='joints:' + ','.join(JOINTS), size=len(JOINTS),
                             stride=len(JOINTS))]
     return msg
+
+
+def _within(values, bound) -> bool:
+    """Every value within the (finite) ``bound``; a NaN or inf is not."""
+    low, high = bound.low, bound.high
+    for value in values:
+        if not low <= value <= high:
+            return False
+    return True
+
+
+def checked_fields(topic, msg, names, ranges, required=('position',)):
+    """{field: values in ``names`` order, or None for an empty optional field} of a
+    JointStateData: inputs.checked_joint_state, whose reasons it raises, with a quick
+    path for a message that lists ``names`` in that order."""
+    if msg.name == names:
+        out = {}
+        for field, bound in ranges.items():
+            values = getattr(msg, field)
+            if not values and field not in required:
+                out[field] = None
+            elif len(values) == len(names) and _within(values, bound):
+                out[field] = values
+            else:
+                break
+        else:
+            return out
+    got = checked_joint_state(topic, msg, names, ranges, required)
+    return {field: tuple(got[field][n] for n in names) if field in got else None
+            for field in ranges}
 
 
 def main(args=None):
