@@ -4,16 +4,19 @@ Decoupling then evaluating eqs. 12-13 returns (q_d, K_d); the spring torque at
 q_d equals the load; the stiffness interval is right on analytic cases (the
 Table I shoulder link at q = 1 rad needs K >= 3.30 N m/rad); a minimum stretch
 raises the bound as its closed form says; the torque windows are the loads
-at which a tendon reaches its minimum / maximum stretch.
+at which a tendon reaches its minimum / maximum stretch; JointSprings, the
+control loop's form with its constants worked out once, gives the functions'
+results to the last bit.
 """
 
 from dataclasses import replace
 import math
+import random
 
 import pytest
 
 from vsa_arm_control import model
-from vsa_arm_control.equilibrium import decouple, feasible_stiffness, half_stretch, \
+from vsa_arm_control.equilibrium import JointSprings, decouple, feasible_stiffness, half_stretch, \
     min_stretch, nearest_feasible, stiffness_of_motors, stiffness_rejection, taut_stiffness_min, \
     taut_window, tension_stiffness_interval, tension_window
 from vsa_arm_control.model import ArmParams, LinkParams
@@ -136,3 +139,22 @@ def test_stiffness_of_motors_is_eq12_clipped():
     assert stiffness_of_motors(P, 0.5, 0.5) == pytest.approx(model.stiffness_from_sum(P, 1.0))
     assert stiffness_of_motors(P, -1.0, -1.0) == P.stiffness_min
     assert stiffness_of_motors(P, 9.0, 9.0) == P.stiffness_max
+
+
+def test_joint_springs_equal_the_module_functions_to_the_last_bit():
+    """JointSprings (the control loop's form) gives exactly what the functions give."""
+    rng = random.Random(5)
+    params = (P, model.with_overrides(P, {'spring.a': 3.9e4, 'actuator.joint_pulley_radius': 0.035}))
+    for p in params:
+        for dl_min, dl_max in ((0.0, None), (min_stretch(p, 3.0), 0.05)):
+            springs = JointSprings(p, dl_min, dl_max)
+            for _ in range(500):
+                k, load, q_d = rng.uniform(0.3, 11.0), rng.uniform(-40.0, 40.0), rng.uniform(-2, 2)
+                assert springs.interval(load) == feasible_stiffness(p, load, dl_min, dl_max)
+                assert springs.half_stretch(k) == half_stretch(p, k)
+                assert springs.taut_window(k) == taut_window(p, k, dl_min)
+                assert springs.windows(k) == (taut_window(p, k, dl_min),
+                                              tension_window(p, k, dl_max))
+                assert springs.motor_angles(q_d, k) == decouple(p, q_d, k, 0.0)
+    lo, hi = JointSprings(P).interval(1e6)                    # no K holds that load
+    assert lo > hi and hi == -math.inf

@@ -14,7 +14,8 @@ import math
 import pytest
 
 from vsa_arm_control import model
-from vsa_arm_control.equilibrium import decouple, min_stretch, taut_window, tension_window
+from vsa_arm_control.equilibrium import JointSprings, decouple, min_stretch, taut_window, \
+    tension_window
 from vsa_arm_control.impedance import INTEGRAL_SHIFT_RATE, bounded_damping, \
     equilibrium_acceleration_max, load_integral_rate, motor_feedforward, spring_command
 from vsa_arm_control.model import ArmParams
@@ -22,17 +23,18 @@ from vsa_arm_control.model import ArmParams
 P = ArmParams()
 K = 6.0
 DL_MIN, DL_MAX = min_stretch(P, 3.0), 0.06
+SPRINGS = JointSprings(P, DL_MIN, DL_MAX)
 
 
 def test_a_commanded_torque_inside_the_windows_moves_the_equilibrium_by_torque_over_k():
-    tau, phi, saturated, slip = spring_command(P, K, 0.49, 0.5, 0.3, DL_MIN, DL_MAX)
+    tau, phi, saturated, slip = spring_command(SPRINGS, K, 0.49, 0.5, 0.3)
     assert phi == pytest.approx(0.5 + 0.3 / K) and not saturated and slip is None
     assert tau == pytest.approx(K * 0.01 + 0.3)
 
 
 def test_the_commanded_torque_is_clipped_to_the_taut_window():
     w = taut_window(P, K, DL_MIN)
-    tau, phi, saturated, slip = spring_command(P, K, 0.5, 0.5, 10.0, DL_MIN, DL_MAX)
+    tau, phi, saturated, slip = spring_command(SPRINGS, K, 0.5, 0.5, 10.0)
     assert saturated and slip is None and phi == pytest.approx(0.5 + w / K)
     th1, th2 = decouple(P, phi, K, 0.0)
     assert min(model.tendon_stretch(P.actuator, 0.5, th1, th2)) == pytest.approx(DL_MIN)
@@ -40,7 +42,7 @@ def test_the_commanded_torque_is_clipped_to_the_taut_window():
 
 def test_beyond_what_the_motors_hold_the_equilibrium_yields_and_the_reference_slips():
     w = tension_window(P, K, DL_MAX)
-    tau, phi, saturated, slip = spring_command(P, K, -1.5, 0.5, 0.2, DL_MIN, DL_MAX)
+    tau, phi, saturated, slip = spring_command(SPRINGS, K, -1.5, 0.5, 0.2)
     assert saturated and tau == pytest.approx(w) and phi == pytest.approx(-1.5 + w / K)
     # From the slipped reference the same command is exactly the held torque.
     assert K * (slip - -1.5) + 0.2 == pytest.approx(w)
@@ -73,9 +75,9 @@ def test_motor_feedforward_is_the_spring_load_at_rest():
     th1, th2 = decouple(P, 0.5, K, 0.4)
     f1, f2 = model.tendon_tensions(P, 0.5, th1, th2)
     rs = P.actuator.motor_pulley_radius
-    assert motor_feedforward(P, K, 0.4, 0.0, 0.0, (0.0, 0.0)) == \
+    assert motor_feedforward(SPRINGS, K, 0.4, 0.0, 0.0, (0.0, 0.0)) == \
         pytest.approx((rs * f1, rs * f2))
-    moving = motor_feedforward(P, K, 0.4, 0.0, 2.0, (1.0, -1.0))
+    moving = motor_feedforward(SPRINGS, K, 0.4, 0.0, 2.0, (1.0, -1.0))
     j, rj = P.actuator.motor_inertia, P.actuator.joint_pulley_radius
     dm = P.actuator.motor_damping
     assert moving[0] - rs * f1 == pytest.approx(j * (rj / rs) * 2.0 + dm)

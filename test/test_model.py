@@ -2,8 +2,9 @@
 
 Spring law with its slack extension, tendon geometry, joint torque, eq. 12
 stiffness against the numerical slope, the eq. 14 equilibrium, the 2-link
-gravity torques against the potential energy, parameter validation, and the
-config file against the code defaults.
+gravity torques against the potential energy, parameter validation, the
+config file against the code defaults, and ArmDynamics (the control loop's
+rigid-body terms) against the module functions to the last bit.
 """
 
 from dataclasses import replace
@@ -210,3 +211,25 @@ def test_inverse_dynamics_matches_the_plant_equations():
         x = (*q, *dq, -10.0, -10.0, -10.0, -10.0, 0.0, 0.0, 0.0, 0.0)
         acc = plant.accelerations(*x, 0.0, 0.0, 0.0, 0.0, tau[0], tau[1])
         assert_allclose(acc[:2], ddq, rtol=1e-9, atol=1e-9)
+
+
+def test_arm_dynamics_equals_the_module_functions_and_caches_nothing_stale():
+    """ArmDynamics (constants worked out once) gives exactly the module functions' terms;
+    the cached stiffness range of ArmParams follows each new set of parameters."""
+    from vsa_arm_control.arm_dynamics import ArmDynamics
+    other = model.with_overrides(P, {'forearm.mass': 0.35, 'upper_arm.com': 0.2,
+                                     'gravity': 9.7})
+    rng = np.random.default_rng(11)
+    for p in (P, other):
+        body = ArmDynamics(p)
+        for q1, q2, w1, w2, a1, a2 in rng.uniform(-4.0, 4.0, (200, 6)).tolist():
+            assert tuple(model.gravity_torques(p, q1, q2)) == body.gravity(q1, q2)
+            assert model.mass_matrix(p, q2).tolist() == [list(r) for r in body.mass_matrix(q2)]
+            tau, g = body.inverse_dynamics_and_gravity((q1, q2), (w1, w2), (a1, a2))
+            assert tau == model.inverse_dynamics(p, (q1, q2), (w1, w2), (a1, a2))
+            assert g == body.gravity(q1, q2)
+            still = body.inverse_dynamics((q1, q2), (0.0, 0.0), (0.0, 0.0))
+            assert still == g                              # at rest: gravity alone
+    assert other.stiffness_max == model.stiffness_from_sum(other, other.actuator.theta_sum_max)
+    softer = model.with_overrides(P, {'spring.b': 100.0})
+    assert softer.stiffness_min == model.stiffness_from_sum(softer, 0.0) != P.stiffness_min

@@ -43,16 +43,16 @@ freezes at the measured q), halt (hold, and setpoints are refused until
 from dataclasses import replace
 from typing import NamedTuple
 
+from .arm_dynamics import ArmDynamics
 from .collision import CollisionReflex
 from .decoupler_config import CONFIG_SCHEMA, INPUT_RANGES, POLICIES, DecouplerConfig  # noqa: F401
-from .equilibrium import decouple, feasible_stiffness, half_stretch, max_tension, \
-    min_stretch, nearest_feasible, stiffness_of_motors, taut_window
+from .equilibrium import JointSprings, max_tension, min_stretch, nearest_feasible, \
+    stiffness_of_motors
 from .impedance import INTEGRAL_ERROR_BAND, bounded_damping, clutch_give, \
     equilibrium_acceleration_max, injected_damping, load_integral_rate, motor_feedforward, \
     spring_command
 from .inputs import MOTOR_SETPOINT_RATE
-from .model import ArmParams, gravity_torques, inverse_dynamics, mass_matrix, spring_force, \
-    spring_stretch
+from .model import ArmParams, spring_force, spring_stretch
 from .trajectory import Reference
 
 RATE_DT_MIN = 1e-3   # s, shortest interval theta_dot_d is differenced over
@@ -112,6 +112,21 @@ class Decoupler:
         self._theta_prev = None
         self._t_prev = None
         self.collision = CollisionReflex(params, config.collision)
+        self._derive()
+
+    def _derive(self):
+        """Work out once what the update needs from the parameters and the config alone."""
+        p, cfg = self.params, self.config
+        act = p.actuator
+        self._springs = JointSprings(p, min_stretch(p, cfg.min_tension), spring_stretch(
+            p.spring, max_tension(p, cfg.motor_torque_reserve)))
+        self._body = ArmDynamics(p)
+        (m11, _), (_, m22) = self._body.mass_matrix(0.0)
+        self._inertia_max = (m11, m22)       # kg m^2, M_jj at q2 = 0 (the largest)
+        self._phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve)
+        # sigma'' = K'' / (2 a Rs RJ^2), eq. 12
+        rj = act.joint_pulley_radius
+        self._stiffness_per_sum = 2.0 * p.spring.a * act.motor_pulley_radius * rj * rj
 
     @property
     def started(self) -> bool:
@@ -141,6 +156,7 @@ class Decoupler:
         if config.collision != self.config.collision:
             self.collision = CollisionReflex(self.params, config.collision)
         self.config = config
+        self._derive()
         if self.started:
             self.reference.limits = config.limits
             if t is not None:
@@ -198,8 +214,7 @@ class Decoupler:
         its springs at K [N m/rad] can follow: the feed-forward deflection M a / K stays
         within deflection_budget, and M j / K (the motor velocity it asks) within
         deflection_budget / jerk_time."""
-        lim, cfg, p = self.config.limits, self.config, self.params
-        m_max = (float(mass_matrix(p, 0.0)[0][0]), float(mass_matrix(p, 0.0)[1][1]))
+        lim, cfg, m_max = self.config.limits, self.config, self._inertia_max
         acc = tuple(min(a, cfg.deflection_budget * k / m)
                     for a, k, m in zip(lim.acceleration, stiffness, m_max))
         jerk = tuple(min(j, cfg.deflection_budget * k / (m * cfg.jerk_time))
@@ -212,6 +227,8 @@ class Decoupler:
             return
         n = len(self.stiffness_requested)
         target = self.reference.target
+        if not any([k > kd + 1e-6 for k, kd in zip(target[n:], self.stiffness_requested)]):
+            return          # nothing above K_d to give back
         need = self.path_stiffness(target[:n], target[:n], samples=1)
         if any(k > max(kd, kn) + 1e-6 for k, kd, kn in
                zip(target[n:], self.stiffness_requested, need)):
@@ -220,14 +237,14 @@ class Decoupler:
     def path_stiffness(self, q_from, q_to, samples=9):
         """Least K [N m/rad] per joint feasible under gravity (and the load estimate) all
         along the straight joint-space path: the reference raises K before it moves."""
-        p, cfg = self.params, self.config
-        need = [p.stiffness_min, p.stiffness_min]
+        gravity = self._body.gravity if self.config.gravity_compensation else None
+        need = [self.params.stiffness_min] * 2
         for i in range(samples):
             a = i / max(samples - 1, 1)
-            q = [f + a * (t - f) for f, t in zip(q_from, q_to)]
-            g = gravity_torques(p, *q) if cfg.gravity_compensation else (0.0, 0.0)
+            g = gravity(*(f + a * (t - f) for f, t in zip(q_from, q_to))) if gravity \
+                else (0.0, 0.0)
             for j in range(2):
-                need[j] = max(need[j], self.feasible_interval(float(g[j]) + self.load_estimate[j])[0])
+                need[j] = max(need[j], self.feasible_interval(g[j] + self.load_estimate[j])[0])
         return need
 
     def _check_timeout(self, t):
@@ -250,24 +267,22 @@ class Decoupler:
         soft spring it asks the motors for M q_r''' / K, and the jerk of a re-planned
         reference can jump (a stream re-plans on every sample).
         """
-        cfg, p = self.config, self.params
-        g = gravity_torques(p, *q_r)
-        damping = (p.upper_arm.damping * dq_r[0], p.forearm.damping * dq_r[1])
-        static = tuple(d + (float(gj) if cfg.gravity_compensation else 0.0)
-                       for d, gj in zip(damping, g))
+        cfg, body = self.config, self._body
+        d0, d1 = body.damping
+        g0, g1 = body.gravity(q_r[0], q_r[1]) if cfg.gravity_compensation else (0.0, 0.0)
+        static = (d0 * dq_r[0] + g0, d1 * dq_r[1] + g1)
         if not cfg.inertia_feedforward:
             return static
         tau_f = cfg.feedforward_filter_time
-        (q_a, dq_a, ddq_a), _ = self.reference.sample(t + tau_f)
-        full = inverse_dynamics(p, q_a, dq_a, ddq_a)
-        inertial = [f - float(gj) - d * v for f, gj, d, v in zip(
-            full, gravity_torques(p, *q_a), (p.upper_arm.damping, p.forearm.damping), dq_a)]
-        if self._inertial is None or tau_f <= 0.0:
-            self._inertial = inertial
-        else:
+        pos, vel, acc = self.reference.sample_axes(t + tau_f)
+        full, g = body.inverse_dynamics_and_gravity(pos[:2], vel[:2], acc[:2])
+        new = (full[0] - g[0] - d0 * vel[0], full[1] - g[1] - d1 * vel[1])
+        old = self._inertial
+        if old is not None and tau_f > 0.0:
             a = dt / (tau_f + dt)
-            self._inertial = [old + a * (new - old) for old, new in zip(self._inertial, inertial)]
-        return (static[0] + self._inertial[0], static[1] + self._inertial[1])
+            new = (old[0] + a * (new[0] - old[0]), old[1] + a * (new[1] - old[1]))
+        self._inertial = new
+        return (static[0] + new[0], static[1] + new[1])
 
     def present_interval(self, joint):
         """The feasible K interval [N m/rad] of a joint at the last update (model range
@@ -276,10 +291,7 @@ class Decoupler:
 
     def feasible_interval(self, load):
         """(K_min, K_max) [N m/rad] for a spring torque load [N m] under the margins."""
-        p, cfg = self.params, self.config
-        dl_max = spring_stretch(p.spring, max_tension(p, cfg.motor_torque_reserve))
-        return feasible_stiffness(p, abs(load) + cfg.torque_margin,
-                                  min_stretch(p, cfg.min_tension), dl_max)
+        return self._springs.interval(abs(load) + self.config.torque_margin)
 
     def rearm(self, t) -> str:
         """End a collision reaction on request (its stiffness comes back rate-limited)."""
@@ -302,66 +314,63 @@ class Decoupler:
         """
         if not self.started:
             raise RuntimeError('Decoupler.update before start')
-        p, cfg = self.params, self.config
+        cfg, springs = self.config, self._springs
         dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
         self._last_t = t
         if tau_e is not None:
             self._collision_check(t, q, dq, tau_e, stamp)
-        collided = self.collision.collided
+        collision = self.collision
+        collided = collision.collided
         timed_out = self._check_timeout(t)
         self._give_back_path_stiffness(t)
-        (q_r, dq_r, ddq_r), (k_r, _) = self.reference.sample(t)
-        k_acc = self.reference.sample_axes(t)[2][2:]
+        pos, vel, acc = self.reference.sample_axes(t)
+        q_r, dq_r, ddq_r, k_r, k_acc = pos[:2], vel[:2], acc[:2], pos[2:], acc[2:]
         tau_ff = self.load_torque(t, q_r, dq_r, dt)
-        m = mass_matrix(p, q[1])
-        s, rs, rj = p.spring, p.actuator.motor_pulley_radius, p.actuator.joint_pulley_radius
-        dl_min = min_stretch(p, cfg.min_tension)
-        dl_max = spring_stretch(s, max_tension(p, cfg.motor_torque_reserve))
-        phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve)
-        lim, passive = p.limits, (p.upper_arm.damping, p.forearm.damping)
-        theta, status, springs, slips = [], [], [], {}
-        for j in range(2):
-            load = tau_ff[j] + self.load_estimate[j]
+        (m11, _), (_, m22) = self._body.mass_matrix(q[1])
+        lower, upper = self.params.limits.lower, self.params.limits.upper
+        passive, target, give = self._body.damping, self.reference.target, self._give
+        estimate, requested = self.load_estimate, self.stiffness_requested
+        bound = cfg.load_integral_limit
+        theta, status, springs_used, slips = [], [], [], {}
+        for j, m_jj in enumerate((m11, m22)):
+            load = tau_ff[j] + estimate[j]
             k, interval = self._stiffness(j, k_r[j], load, dt)
-            k = self.collision.stiffness(j, k, interval[0], cfg.limits.stiffness_rate[j], dt)
-            m_jj = float(m[j][j])
+            k = collision.stiffness(j, k, interval[0], cfg.limits.stiffness_rate[j], dt)
             e, de = q[j] - q_r[j], dq[j] - dq_r[j]
             d_inj = injected_damping(k, m_jj, passive[j], cfg.damping_ratio,
                                      cfg.motor_bandwidth)
-            d_eff = bounded_damping(d_inj, k, m_jj, e, de, phi_acc_max)
+            d_eff = bounded_damping(d_inj, k, m_jj, e, de, self._phi_acc_max)
             tau_s, phi_d, saturated, q_slip = spring_command(
-                p, k, q[j], q_r[j], load - d_eff * de, dl_min, dl_max, self._give[j])
+                springs, k, q[j], q_r[j], load - d_eff * de, give[j])
             if q_slip is not None:
                 slips[j] = q_slip
-            inside = lim.lower[j] <= q[j] <= lim.upper[j]
+            inside = lower[j] <= q[j] <= upper[j]
             # A push (not a load the integral learns: beyond its error band or the
             # limits) that takes a tendon below its minimum tension is given way to.
             pushed = (abs(e) > INTEGRAL_ERROR_BAND or not inside) and \
-                abs(tau_s) > taut_window(p, k, dl_min) + 1e-9
-            self._give[j] = clutch_give(self._give[j], pushed, dt, cfg.yield_time)
+                abs(tau_s) > springs.taut_window(k) + 1e-9
+            give[j] = clutch_give(give[j], pushed, dt, cfg.yield_time)
             rate = load_integral_rate(k, e, de, inside, m_jj, passive[j] + d_eff,
                                       cfg.load_integral_time)
-            bound = cfg.load_integral_limit
-            self.load_estimate[j] = min(max(self.load_estimate[j] + dt * rate, -bound), bound)
+            estimate[j] = min(max(estimate[j] + dt * rate, -bound), bound)
             # The equilibrium never leaves the joint range by more than the end stops
             # could let the arm be pushed: the motor targets stay bounded whatever q does.
-            phi_d = min(max(phi_d, lim.lower[j] - EQUILIBRIUM_MARGIN),
-                        lim.upper[j] + EQUILIBRIUM_MARGIN)
-            theta += decouple(p, phi_d, k, 0.0)
-            springs.append((k, tau_s, k_acc[j] / (2.0 * s.a * rs * rj * rj)))
+            phi_d = min(max(phi_d, lower[j] - EQUILIBRIUM_MARGIN), upper[j] + EQUILIBRIUM_MARGIN)
+            theta += springs.motor_angles(phi_d, k)
+            springs_used.append((k, tau_s, k_acc[j] / self._stiffness_per_sum))
             # Adjusted: the K aimed for (the reference's target, or a raise on top of the
             # reference) is not K_d; a ramp towards K_d is not an adjustment.
-            aimed = max(self.reference.target[2 + j], k)
-            adjusted = self._stiffness_raise[j] > 1e-9 or \
-                abs(self.reference.target[2 + j] - self.stiffness_requested[j]) > 1e-9
+            k_target = target[2 + j]
+            adjusted = self._stiffness_raise[j] > 1e-9 or abs(k_target - requested[j]) > 1e-9
             flags = (FLAG_STIFFNESS_ADJUSTED if adjusted else 0) | \
                 (FLAG_INFEASIBLE if interval[0] > interval[1] else 0) | \
                 (FLAG_HOLDING if self.holding else 0) | (FLAG_SATURATED if saturated else 0) | \
                 (FLAG_COLLISION if collided else 0)
-            least = spring_force(s, half_stretch(p, k) - rj * abs(load) / k)
-            status.append(JointStatus(q_r[j], self.stiffness_requested[j], k, interval[0],
-                                      interval[1], flags, least - cfg.min_tension,
-                                      self.load_estimate[j], aimed))
+            least = spring_force(springs.params.spring, springs.half_stretch(k)
+                                 - springs.joint_pulley_radius * abs(load) / k)
+            status.append(JointStatus(q_r[j], requested[j], k, interval[0], interval[1], flags,
+                                      least - cfg.min_tension, estimate[j],
+                                      max(k_target, k)))
         if slips:
             # Pushed beyond what the motors hold: the reference moves with the arm and
             # plans back to the target from there (impedance.spring_command).
@@ -376,12 +385,12 @@ class Decoupler:
             # not produce a setpoint every PID refuses.
             h = max(t - self._t_prev, RATE_DT_MIN)
             top = MOTOR_SETPOINT_RATE.high
-            theta_rate = tuple(min(max((a - b) / h, -top), top)
-                               for a, b in zip(theta, self._theta_prev))
+            rates = [(a - b) / h for a, b in zip(theta, self._theta_prev)]
+            theta_rate = tuple([-top if r < -top else top if r > top else r for r in rates])
         self._theta_prev, self._t_prev = tuple(theta), t
         effort = []
-        for j, (k, tau_s, sigma_acc) in enumerate(springs):
-            effort += motor_feedforward(p, k, tau_s, sigma_acc, ddq_r[j],
+        for j, (k, tau_s, sigma_acc) in enumerate(springs_used):
+            effort += motor_feedforward(springs, k, tau_s, sigma_acc, ddq_r[j],
                                         theta_rate[2 * j:2 * j + 2])
         return MotorTargets(tuple(theta), theta_rate, tuple(effort)), tuple(status), timed_out
 
@@ -392,12 +401,13 @@ class Decoupler:
         not pump K up and down). A rise of the reference's K uses up the raise first, so
         a higher K_d is not added on top of it."""
         cfg = self.config
-        interval = self._intervals[j] = self.feasible_interval(load)
-        prev = self._k_reference[j]
-        self._k_reference[j] = k_r
+        interval = self._intervals[j] = self._springs.interval(abs(load) + cfg.torque_margin)
+        prev, self._k_reference[j] = self._k_reference[j], k_r
+        raised = self._stiffness_raise[j]
         if prev is not None and k_r > prev:
-            self._stiffness_raise[j] = max(self._stiffness_raise[j] - (k_r - prev), 0.0)
+            raised = max(raised - (k_r - prev), 0.0)
         raise_to = max(nearest_feasible(k_r, interval) - k_r, 0.0)
         up, down = cfg.limits.stiffness_rate[j] * dt, cfg.stiffness_relax_rate * dt
-        self._stiffness_raise[j] += min(max(raise_to - self._stiffness_raise[j], -down), up)
-        return min(k_r + self._stiffness_raise[j], self.params.stiffness_max), interval
+        raised += min(max(raise_to - raised, -down), up)
+        self._stiffness_raise[j] = raised
+        return min(k_r + raised, self._springs.stiffness_max), interval

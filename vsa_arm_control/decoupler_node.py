@@ -228,9 +228,10 @@ class DecouplerNode(PolledInputs, Node):
             self.core.start(self._now(), self.q, self.theta)
             self.destroy_subscription(self._motor_states_sub)   # needed no more
             self.get_logger().info(f'holding measured q = {[round(v, 4) for v in self.q]} rad')
-        t = self._now()
+        now_ns = self._now_ns()         # the update's time and its output's stamp
         targets, status, timed_out = self.core.update(
-            t, self.q, self.dq, self.tau_e, self._stamp_ns * 1e-9 if self._stamp_ns else None)
+            now_ns * 1e-9, self.q, self.dq, self.tau_e,
+            self._stamp_ns * 1e-9 if self._stamp_ns else None)
         if self.core.collision.events:
             self.collision_io.report()
         if timed_out:
@@ -240,7 +241,7 @@ class DecouplerNode(PolledInputs, Node):
         for text in infeasible_warnings(self.joints, status):
             self._warn(text)
         self._last_output = self._motor_setpoint.encode(
-            *stamp_parts(self._now_ns()), targets.theta, targets.theta_rate, targets.effort)
+            *stamp_parts(now_ns), targets.theta, targets.theta_rate, targets.effort)
         self.motor_pub.publish(self._last_output)
         if self._status_listeners.count:
             self.status_pub.publish(status_message(self.joints, status))
@@ -267,14 +268,44 @@ def joint_sample(raw, joints, last_stamp_ns=None):
     joint_states, ``joints`` order; ValueError naming the field when it is malformed, out
     of range or stamped before ``last_stamp_ns``."""
     msg = read_joint_state(raw)
-    got = checked_joint_state('joint_states', msg, joints, INPUT_RANGES['joint_states'],
-                              ('position', 'velocity'))
-    if last_stamp_ns is not None and msg.stamp_ns < last_stamp_ns:
+    if _plain_sample(msg, joints):      # the usual message: in order and in range
+        sample = list(msg.position), list(msg.velocity), list(msg.effort) or None
+    else:                               # reorder it, or say what is wrong with it
+        got = checked_joint_state('joint_states', msg, joints, _STATE_RANGES,
+                                  ('position', 'velocity'))
+        effort = got.get('effort')
+        sample = ([got['position'][j] for j in joints], [got['velocity'][j] for j in joints],
+                  [effort[j] for j in joints] if effort else None)
+    stamp_ns = msg.stamp_ns
+    if last_stamp_ns is not None and stamp_ns < last_stamp_ns:
         raise ValueError(f'joint_states.header.stamp goes back by '
-                         f'{(last_stamp_ns - msg.stamp_ns) * 1e-9:.6g} s')
-    effort = got.get('effort')
-    return (msg.stamp_ns, [got['position'][j] for j in joints],
-            [got['velocity'][j] for j in joints], [effort[j] for j in joints] if effort else None)
+                         f'{(last_stamp_ns - stamp_ns) * 1e-9:.6g} s')
+    return (stamp_ns, *sample)
+
+
+_STATE_RANGES = INPUT_RANGES['joint_states']
+
+
+def _plain_sample(msg, joints) -> bool:
+    """True when a joint_states names ``joints`` (distinct) in their order with every value
+    in its INPUT_RANGES bound, effort possibly empty: what checked_joint_state accepts
+    as it is."""
+    n = len(joints)
+    position, velocity, effort = msg.position, msg.velocity, msg.effort
+    if msg.name != tuple(joints) or len(set(joints)) != n or len(position) != n \
+            or len(velocity) != n or len(effort) not in (0, n):
+        return False
+    ranges = _STATE_RANGES
+    return _within(position, ranges['position']) and _within(velocity, ranges['velocity']) \
+        and _within(effort, ranges['effort'])
+
+
+def _within(values, bound) -> bool:
+    low, high = bound.low, bound.high
+    for v in values:
+        if not low <= v <= high:        # NaN too
+            return False
+    return True
 
 
 def stiffness_updates(raw, joints):

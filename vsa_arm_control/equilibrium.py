@@ -11,12 +11,75 @@ feasible when the less loaded tendon keeps a minimum stretch dl_min >= 0 (a
 minimum tension: taut, inside the eq. 1 fit, with margin), the more loaded
 one stays below the tension limit, and th1 + th2 stays in [0, theta_sum_max].
 For a given K those bounds are a window |T| <= W(K); for a given T they are
-a stiffness interval.
+a stiffness interval. ``JointSprings`` holds these for one ArmParams and one
+pair of margins (dl_min, dl_max), its constant factors worked out once: the
+control loop's form of the functions below, with the same results.
 """
 
 import math
 
 from .model import ArmParams, max_stretch, spring_stretch, sum_from_stiffness
+
+
+class JointSprings:
+    """Eqs. 12 and 15 and the feasible set of a joint's springs, for one ArmParams with
+    the margins dl_min (the less loaded tendon's least stretch [m]) and dl_max (the more
+    loaded one's largest [m], default the tension limit)."""
+
+    def __init__(self, params: ArmParams, dl_min=0.0, dl_max=None):
+        s, act = params.spring, params.actuator
+        a, rj, rs = s.a, act.joint_pulley_radius, act.motor_pulley_radius
+        self.params, self.dl_min = params, dl_min
+        self.dl_max = max_stretch(s) if dl_max is None else dl_max
+        self.joint_pulley_radius = rj
+        self.stiffness_min, self.stiffness_max = params.stiffness_min, params.stiffness_max
+        self._stretch_per_stiffness = 4.0 * a * rj * rj          # half_stretch
+        # taut_stiffness_min: K = (B + sqrt(B^2 + C |T|)) / 2
+        self._taut_b = params.stiffness_min + 4.0 * a * rj * rj * dl_min
+        self._taut_b2 = self._taut_b * self._taut_b
+        self._taut_c = 16.0 * a * rj ** 3
+        # tension_stiffness_interval: K = (B -+ sqrt(B^2 - C |T|)) / (2 A)
+        big_a = 1.0 / (4.0 * a * rj * rj)
+        self._tension_b = params.stiffness_min * big_a + self.dl_max
+        self._tension_b2 = self._tension_b * self._tension_b
+        self._tension_c = 4.0 * big_a * rj
+        self._tension_2a = 2.0 * big_a
+        # decouple: th1 + th2 = (K - K0) / (2 a Rs RJ^2), th1 - th2 = (2 RJ / Rs) q_d
+        rj2 = rj ** 2
+        self._k0 = 2.0 * s.b * rj2
+        self._sum_per_stiffness = 2.0 * s.a * rs * rj2
+        self._diff_per_angle = 2.0 * rj / rs
+
+    def half_stretch(self, stiffness):
+        """Rs (th1 + th2) / 2 [m] at K [N m/rad] (``half_stretch``)."""
+        return (stiffness - self.stiffness_min) / self._stretch_per_stiffness
+
+    def windows(self, stiffness):
+        """(W_taut, W_hold) [N m] at K: ``taut_window`` with dl_min and
+        ``tension_window`` with dl_max (either < 0 if none)."""
+        half, rj = self.half_stretch(stiffness), self.joint_pulley_radius
+        return stiffness * (half - self.dl_min) / rj, stiffness * (self.dl_max - half) / rj
+
+    def taut_window(self, stiffness):
+        """``taut_window`` with dl_min [N m]."""
+        return stiffness * (self.half_stretch(stiffness) - self.dl_min) / self.joint_pulley_radius
+
+    def interval(self, load_torque):
+        """(K_min, K_max) [N m/rad] feasible under T [N m] (``feasible_stiffness``)."""
+        t = abs(load_torque)
+        k_lo = 0.5 * (self._taut_b + math.sqrt(self._taut_b2 + self._taut_c * t))
+        disc = self._tension_b2 - self._tension_c * t
+        if not disc >= 0.0:
+            return k_lo, -math.inf
+        root = math.sqrt(disc)
+        return max(k_lo, (self._tension_b - root) / self._tension_2a), \
+            min(self.stiffness_max, (self._tension_b + root) / self._tension_2a)
+
+    def motor_angles(self, q_d, stiffness):
+        """Eq. 15 with T = 0: (th1, th2) [rad] for q_d [rad] and K [N m/rad] (``decouple``)."""
+        theta_sum = (stiffness - self._k0) / self._sum_per_stiffness
+        theta_diff = self._diff_per_angle * q_d
+        return 0.5 * (theta_sum + theta_diff), 0.5 * (theta_sum - theta_diff)
 
 
 def decouple(params: ArmParams, q_d, stiffness, load_torque=0.0):

@@ -22,7 +22,7 @@ INTEGRAL_ERROR_BAND or a joint outside its limits.
 
 import math
 
-from .equilibrium import half_stretch, taut_window, tension_window
+from .equilibrium import JointSprings
 from .model import ArmParams, spring_force
 
 INTEGRAL_MARGIN = 4.0      # T_I >= INTEGRAL_MARGIN M / D (Routh bound: T_I > M / D)
@@ -67,14 +67,16 @@ def bounded_damping(d_inj, k, m_jj, e, de, phi_acc_max) -> float:
     return d_inj if d_inj * envelope <= tau_max else tau_max / envelope
 
 
-def spring_command(params: ArmParams, k, q, q_r, commanded, dl_min, dl_max, give=1.0):
+def spring_command(springs: JointSprings, k, q, q_r, commanded, give=1.0):
     """(tau_s, phi_d, saturated, q_slip): the spring torque [N m] and equilibrium [rad]
-    the motors are asked for, from the commanded torque, within the tension windows;
-    q_slip [rad] is where the reference slips to when the spring torque would exceed
-    the clutch torque (``give`` in [0, 1] of the way from W_taut to W_hold), else None."""
-    w_taut = max(taut_window(params, k, dl_min), 0.0)
+    the motors are asked for, from the commanded torque, within the tension windows of
+    ``springs`` (its dl_min and dl_max); q_slip [rad] is where the reference slips to
+    when the spring torque would exceed the clutch torque (``give`` in [0, 1] of the way
+    from W_taut to W_hold), else None."""
+    w_taut, w_hold = springs.windows(k)
+    w_taut = max(w_taut, 0.0)
     tau_c = min(max(commanded, -w_taut), w_taut)
-    w_hold = max(tension_window(params, k, dl_max), 0.0)
+    w_hold = max(w_hold, 0.0)
     w_hold = min(w_taut, w_hold) + give * max(w_hold - w_taut, 0.0)
     total = k * (q_r - q) + tau_c
     if abs(total) > w_hold:
@@ -87,6 +89,8 @@ def clutch_give(give, beyond_taut, dt, yield_time) -> float:
     """The clutch's g in [0, 1] after dt [s]: falling as exp(-t / yield_time) while the
     spring torque is beyond the taut window (a tendon below its minimum tension), coming
     back at the same rate once it is inside (yield_time 0: g = 0 beyond it)."""
+    if give == 1.0 and not beyond_taut:
+        return 1.0
     decay = math.exp(-dt / yield_time) if yield_time > 0.0 else 0.0
     return give * decay if beyond_taut else 1.0 - (1.0 - give) * decay
 
@@ -106,16 +110,16 @@ def load_integral_rate(k, e, de, inside_limits, m_jj, damping_total, integral_ti
     return min(max(rate, -INTEGRAL_SHIFT_RATE * k), INTEGRAL_SHIFT_RATE * k)
 
 
-def motor_feedforward(params: ArmParams, k, tau_s, sigma_acc, q_acc, theta_rates):
+def motor_feedforward(springs: JointSprings, k, tau_s, sigma_acc, q_acc, theta_rates):
     """Feed-forward torque [N m] for the joint's two motors: the spring load Rs F_i at
     the commanded equilibrium + J theta_i'' + D_m theta_i' (theta_i'' = sigma''/2 +-
     (RJ / Rs) q_r'', theta_rates the two motors' setpoint velocities [rad/s])."""
-    act, spring = params.actuator, params.spring
+    act, spring = springs.params.actuator, springs.params.spring
     rs, rj = act.motor_pulley_radius, act.joint_pulley_radius
-    half, arm = half_stretch(params, k), rj * tau_s / k
-    out = []
-    for sign, rate in zip((1.0, -1.0), theta_rates):
-        acc = 0.5 * sigma_acc + sign * (rj / rs) * q_acc
-        out.append(rs * spring_force(spring, half + sign * arm) + act.motor_inertia * acc
-                   + act.motor_damping * rate)
-    return tuple(out)
+    half, arm = springs.half_stretch(k), rj * tau_s / k
+    half_acc, q_part = 0.5 * sigma_acc, (rj / rs) * q_acc
+    j_m, d_m = act.motor_inertia, act.motor_damping
+    return (rs * spring_force(spring, half + arm) + j_m * (half_acc + q_part)
+            + d_m * theta_rates[0],
+            rs * spring_force(spring, half - arm) + j_m * (half_acc - q_part)
+            + d_m * theta_rates[1])

@@ -52,7 +52,7 @@ class ActuatorParams:
     motor_torque_limit: float = 6.0      # N m at the output shaft (ASSUMPTION)
     theta_sum_max: float = 3.1           # rad, max theta1 + theta2 (DESIGN: ~3.1)
 
-    @property
+    @functools.cached_property
     def motor_inertia(self) -> float:
         """Rotor inertia reflected to the output shaft, J = n^2 J_m [kg m^2]."""
         return self.gear_ratio ** 2 * self.rotor_inertia
@@ -103,12 +103,13 @@ class ArmParams:
         if problems:
             raise ValueError('; '.join(problems))
 
-    @property
+    # Cached (the fields are frozen): the control loop reads them many times per update.
+    @functools.cached_property
     def stiffness_min(self) -> float:
         """Stiffness with theta1 + theta2 = 0, eq. 12: 2 b RJ^2 [N m/rad]."""
         return stiffness_from_sum(self, 0.0)
 
-    @property
+    @functools.cached_property
     def stiffness_max(self) -> float:
         """Stiffness at the motor-angle-sum limit, eq. 12 [N m/rad]."""
         return stiffness_from_sum(self, self.actuator.theta_sum_max)

@@ -162,8 +162,7 @@ class Reference:
             self._brake()
         if not self._active:
             return list(self._hold), [0.0] * (2 * self.n), [0.0] * (2 * self.n)
-        pos, vel, acc = self._trajectory.at_time(max(t - self._t0, 0.0))
-        return list(pos), list(vel), list(acc)
+        return self._trajectory.at_time(max(t - self._t0, 0.0))   # new lists on each call
 
     def done(self, t: float) -> bool:
         """True once the reference is at rest at its target (at time t [s])."""
