@@ -9,7 +9,8 @@ K_d is used as it is (the load's floor does not add to it); a load it does not
 model is learnt by the integral, clamped, and not during a swing; the damping
 it injects follows the design rule and is bounded; a push the motors cannot
 hold makes the reference slip with the arm, and a long one is given way to; a
-setpoint timeout holds the reference where it is.
+setpoint timeout holds the reference where it is; new settings take effect
+in what it derives from them (the feasible interval).
 """
 
 from dataclasses import replace
@@ -21,8 +22,8 @@ from vsa_arm_control import model
 from vsa_arm_control.decoupler import CONFIG_SCHEMA, FLAG_HOLDING, FLAG_STIFFNESS_ADJUSTED, \
     Decoupler, DecouplerConfig
 from vsa_arm_control.impedance import damping_limit
-from vsa_arm_control.equilibrium import decouple, min_stretch, stiffness_of_motors, \
-    taut_stiffness_min
+from vsa_arm_control.equilibrium import decouple, feasible_stiffness, max_tension, min_stretch, \
+    stiffness_of_motors, taut_stiffness_min
 from vsa_arm_control.model import ArmParams
 
 P = ArmParams()
@@ -259,3 +260,16 @@ def test_a_jump_of_the_measured_arm_never_asks_more_than_the_motors_top_speed():
     dec.update(0.002, (0.5, 0.2), (0.0, 0.0))
     targets, _, _ = dec.update(0.004, (-1.5, -2.0), (-20.0, -30.0))   # the arm fell
     assert max(abs(v) for v in targets.theta_rate) <= MOTOR_SETPOINT_RATE.high
+
+
+def test_new_settings_change_the_feasible_interval_as_the_functions_say():
+    """What the decoupler works out once from its settings follows a configure."""
+    core = started()
+    cfg = replace(DecouplerConfig(), min_tension=12.0, torque_margin=0.4,
+                  motor_torque_reserve=0.6)
+    before = core.feasible_interval(1.0)
+    core.configure(cfg, 0.1)
+    dl_max = model.spring_stretch(P.spring, max_tension(P, 0.6))
+    expected = feasible_stiffness(P, 1.4, min_stretch(P, 12.0), dl_max)
+    assert core.feasible_interval(1.0) == expected != before
+    assert expected[0] > before[0]              # more margin: a stiffer least K

@@ -11,7 +11,8 @@ installed params file loads through rcl; /diagnostics names stale
 joint_states (ERROR) with the rate against update_rate, and reports the
 recovery; on the plant's time (time_source joint_states) it updates once per
 period of joint_states stamps, stamps its output with them, and answers a
-repeated stamp with its last output.
+repeated stamp with its last output; joint_sample's quick read of a plain
+joint_states agrees with the full input check on every kind of message.
 """
 
 import math
@@ -324,3 +325,54 @@ def test_the_infeasible_stiffness_warning_names_where_k_goes():
     # a transient raise of a feasible K_d (flag set on the way) is not warned about
     assert list(infeasible_warnings(['shoulder'], [st(6.0)])) == []
     assert list(infeasible_warnings(['shoulder'], [st(4.0, flags=0)])) == []
+
+
+def test_joint_sample_reads_every_message_as_the_full_check_does():
+    """The quick read of an in-order, in-range joint_states gives what checked_joint_state
+    gives; anything else (reordered, partly empty, out of range, NaN, repeated or unknown
+    names) is reordered or refused with checked_joint_state's reason."""
+    from vsa_arm_control.decoupler import INPUT_RANGES
+    from vsa_arm_control.decoupler_node import joint_sample
+    from vsa_arm_control.inputs import checked_joint_state
+    from rclpy.serialization import serialize_message
+    from vsa_arm_control.ros_common import read_joint_state
+
+    def checked(raw, joints):
+        msg = read_joint_state(raw)
+        got = checked_joint_state('joint_states', msg, joints, INPUT_RANGES['joint_states'],
+                                  ('position', 'velocity'))
+        effort = got.get('effort')
+        return (msg.stamp_ns, [got['position'][j] for j in joints],
+                [got['velocity'][j] for j in joints],
+                [effort[j] for j in joints] if effort else None)
+
+    joints = ['shoulder', 'elbow']
+    messages = [(joints, [0.3, -0.2], [0.1, 0.0], [0.5, 0.1]),
+                (joints, [0.3, -0.2], [0.1, 0.0], []),
+                (['elbow', 'shoulder'], [0.3, -0.2], [0.1, 0.0], [0.5, 0.1]),
+                (joints, [0.3, 4.0], [0.1, 0.0], [0.5, 0.1]),
+                (joints, [0.3, -0.2], [math.nan, 0.0], []),
+                (joints, [0.3, -0.2], [0.1, 0.0], [0.5, 1e4]),
+                (joints, [0.3], [0.1, 0.0], []),
+                (joints, [0.3, -0.2], [], []),
+                (['shoulder', 'shoulder'], [0.3, -0.2], [0.1, 0.0], []),
+                (['shoulder', 'wrist'], [0.3, -0.2], [0.1, 0.0], [])]
+    outcomes = set()
+    for names, position, velocity, effort in messages:
+        msg = JointState(name=names, position=position, velocity=velocity, effort=effort)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, 5
+        raw = serialize_message(msg)
+        try:
+            expected = checked(raw, joints)
+        except ValueError as err:
+            with pytest.raises(ValueError) as got:
+                joint_sample(raw, joints)
+            assert str(got.value) == str(err)
+            outcomes.add('refused')
+            continue
+        assert joint_sample(raw, joints) == expected
+        outcomes.add('read')
+    assert outcomes == {'read', 'refused'}
+    raw = serialize_message(JointState(name=joints, position=[0.3, -0.2], velocity=[0.0, 0.0]))
+    with pytest.raises(ValueError, match='stamp goes back'):
+        joint_sample(raw, joints, last_stamp_ns=2 * 10**9)

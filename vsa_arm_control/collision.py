@@ -157,8 +157,8 @@ class CollisionMonitor:
         sample, else None. Raises ValueError for non-finite torques (a broken
         estimate must not look like "no collision").
         """
-        tau = tuple(float(v) for v in external_torque)
-        if len(tau) != len(self.joints) or not all(math.isfinite(v) for v in tau):
+        tau = tuple(map(float, external_torque))
+        if len(tau) != len(self.joints) or not all(map(math.isfinite, tau)):
             raise ValueError(f'external_torque: must be {len(self.joints)} finite torques [N m], '
                              f'got {list(external_torque)}')
         if self._last_t is not None and t < self._last_t:    # clock restarted
@@ -171,15 +171,15 @@ class CollisionMonitor:
         return None
 
     def _detect(self, t, tau, q):
-        config = self.config
+        config, above = self.config, self._above_since
         candidate, worst = None, 0.0
         for j, (v, limit) in enumerate(zip(tau, self._threshold)):
             if abs(v) <= limit:
-                self._above_since[j] = None
+                above[j] = None
                 continue
-            if self._above_since[j] is None:
-                self._above_since[j] = t
-            held = t - self._above_since[j] >= config.debounce - _TIME_SLACK
+            if above[j] is None:
+                above[j] = t
+            held = t - above[j] >= config.debounce - _TIME_SLACK
             if held and abs(v) / limit > worst:
                 candidate, worst = j, abs(v) / limit
         if candidate is None:
