@@ -116,8 +116,7 @@ class Decoupler:
 
     def _derive(self):
         """Work out once what the update needs from the parameters and the config alone."""
-        p, cfg = self.params, self.config
-        act = p.actuator
+        p, cfg, rj = self.params, self.config, self.params.actuator.joint_pulley_radius
         self._springs = JointSprings(p, min_stretch(p, cfg.min_tension), spring_stretch(
             p.spring, max_tension(p, cfg.motor_torque_reserve)))
         self._body = ArmDynamics(p)
@@ -125,8 +124,7 @@ class Decoupler:
         self._inertia_max = (m11, m22)       # kg m^2, M_jj at q2 = 0 (the largest)
         self._phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve)
         # sigma'' = K'' / (2 a Rs RJ^2), eq. 12
-        rj = act.joint_pulley_radius
-        self._stiffness_per_sum = 2.0 * p.spring.a * act.motor_pulley_radius * rj * rj
+        self._stiffness_per_sum = 2.0 * p.spring.a * p.actuator.motor_pulley_radius * rj * rj
 
     @property
     def started(self) -> bool:
