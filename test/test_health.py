@@ -9,8 +9,8 @@ than its timeout is stale at its own level (ERROR or WARN) and named with its
 age, one without a timeout only has its age reported; one older than its
 late age is named late (WARN) with its sender before its timeout, listed
 in late_inputs, until a new sample comes; a fault is an ERROR
-and named first; missed cycles in the window are a WARN; the report carries
-every figure as text.
+and named first; more missed cycles in the window than 1 % of a second's
+are a WARN (fewer are tolerated); the report carries every figure as text.
 """
 
 import math
@@ -47,17 +47,19 @@ def test_a_gap_is_late_beyond_the_tolerance_and_misses_the_cycles_it_skipped(
 
 def test_windows_restart_while_totals_go_on():
     h = LoopHealth(RATE)
-    run(h, [0.0, T, 4 * T])                           # 2 missed
-    level, message = h.level(4 * T)
-    assert level == WARN and '2 missed cycles' in message
-    first = dict(h.report(5 * T, new_window=True).values)
-    assert (first['missed_cycles'], first['late_cycles'], first['cycles']) == ('2', '1', '3')
-    run(h, [5 * T, 6 * T])
-    second = dict(h.report(6 * T).values)
-    assert (second['missed_cycles'], second['missed_cycles_total']) == ('0', '2')
-    assert second['cycles'] == '2' and second['cycles_total'] == '5'
-    assert float(second['rate_achieved_hz']) == pytest.approx(2 / T)
-    assert h.level(6 * T)[0] == OK
+    run(h, [0.0, T, 4 * T])                           # 2 missed: tolerated (<= 1 % of 1 s)
+    assert h.level(4 * T)[0] == OK
+    run(h, [10 * T])                                  # 5 more: 7 > 5
+    level, message = h.level(10 * T)
+    assert level == WARN and '7 missed cycles' in message
+    first = dict(h.report(10 * T, new_window=True).values)
+    assert (first['missed_cycles'], first['late_cycles'], first['cycles']) == ('7', '2', '4')
+    run(h, [11 * T, 12 * T])
+    second = dict(h.report(12 * T).values)
+    assert (second['missed_cycles'], second['missed_cycles_total']) == ('0', '7')
+    assert second['cycles'] == '2' and second['cycles_total'] == '6'
+    assert float(second['rate_achieved_hz']) == pytest.approx(2 / (2 * T))
+    assert h.level(12 * T)[0] == OK
 
 
 def test_without_a_nominal_rate_only_the_rate_counts():

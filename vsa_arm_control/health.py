@@ -25,8 +25,10 @@ is named within ~late + the check period; ``source`` names that sender
 (e.g. the PID node of a motor's commands).
 
 Levels, the worst wins: ERROR for a ``fault`` the node sets or a stale
-ERROR input; WARN for a stale WARN input, an input still awaited, or missed
-cycles in the current window; OK otherwise. The values are diagnostic_msgs
+ERROR input; WARN for a stale WARN input, an input still awaited, a late
+input, or more missed cycles in the current window than MISSED_TOLERATED
+of a second's (1 %, the loop's on-time target: 5 at 500 Hz; the report's
+window is a second); OK otherwise. The values are diagnostic_msgs
 KeyValue pairs (strings), keys with their unit.
 
 Times are arguments, in seconds of one clock per use: ``cycle`` and the
@@ -38,7 +40,8 @@ from dataclasses import dataclass, replace
 import math
 from typing import NamedTuple, Optional
 
-OK, WARN, ERROR, STALE = 0, 1, 2, 3          # diagnostic_msgs/DiagnosticStatus levels
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+MISSED_TOLERATED = 0.01      # fraction of a second's cycles a window may miss without a WARN          # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = ('OK', 'WARN', 'ERROR', 'STALE')
 
 
@@ -87,6 +90,8 @@ class LoopHealth:
         self._last_cycle = None
         self._window_start = None
         self._window = [0, 0, 0]         # cycles, late, missed in the current window
+        # missed cycles a window may have without a WARN: MISSED_TOLERATED of one second's
+        self.missed_tolerated = int(MISSED_TOLERATED * rate_hz) if rate_hz else 0
 
     # --- accounting ----------------------------------------------------------------
 
@@ -157,7 +162,7 @@ class LoopHealth:
             elif spec.late is not None and age > spec.late:
                 problems.append((WARN, spec.late_text(age)))
         missed = self._window[2]
-        if missed:
+        if missed > self.missed_tolerated:
             problems.append((WARN, f'{missed} missed cycle{"s" if missed > 1 else ""} in the '
                              f'last {max(now - (self._window_start or now), 0.0):.1f} s'))
         if not problems:
