@@ -7,7 +7,8 @@ reproduce the offline plant run to rounding, and joint_sim/status reports the
 payload; commands merge by motor name, saturate, and time out to zero torque
 after motor_command_timeout; a command must answer one of the plant's recent
 motor states (its stamp), else it is refused and counted per motor with a
-warning naming the motor; external_torque deflects the joint; bad input
+warning naming the motor; a motor_command is judged as inputs.checked_joint_state
+judges it (names a subset of the motors, finite efforts); external_torque deflects the joint; bad input
 (non-finite, out of range, wrong names or lengths) and malformed bytes on
 every subscription are refused with a warning naming the topic while the
 last good input stays and the node keeps stepping; a diverging plant stops,
@@ -39,7 +40,10 @@ from vsa_arm_control.model import ArmParams, MOTORS
 from vsa_arm_control.rates import LOOP_RATE_HZ, SIM_SUBSTEPS
 from vsa_arm_control.ros_common import float_array, joint_state
 from vsa_arm_sim.integrator import Simulation
-from vsa_arm_sim.joint_sim_node import STATUS_FIELDS, JointSimNode
+from vsa_arm_control.inputs import checked_joint_state
+from vsa_arm_control.wire import JointStateData
+from vsa_arm_sim.joint_sim_node import COMMAND_FIELDS, STATUS_FIELDS, JointSimNode, \
+    motor_efforts
 from vsa_arm_sim.plant import ArmPlant, initial_state
 from vsa_arm_sim.sim_core import JOINT_SIM_SCHEMA
 
@@ -216,6 +220,30 @@ def test_bad_input_is_refused_and_last_good_stays(ros):
                           10.0)
     node = ros.nodes[0]
     assert node.core.external == (0.0, 0.0) and node.core.sim.plant.payload == (0.0, 0.0)
+
+
+def test_motor_efforts_take_what_the_full_check_takes():
+    """The one-motor shortcut of motor_efforts accepts and refuses what
+    inputs.checked_joint_state does, with its reasons."""
+    def data(names, effort, position=()):
+        return JointStateData(1, 2, '', tuple(names), tuple(position), (), tuple(effort))
+    cases = [data(['shoulder_m1'], [1.5]), data(['elbow_m2'], [-1e308]),
+             data(['elbow_m1'], [0.5], position=[1.0, 2.0]),
+             data(['shoulder_m1', 'elbow_m2'], [1.0, 2.0]),
+             data(['shoulder_m1'], [math.nan]), data(['shoulder_m1'], [-math.inf]),
+             data(['wrist_m1'], [1.0]), data(['shoulder_m1'], []),
+             data(['shoulder_m1'], [1.0, 2.0]), data([], []),
+             data(['shoulder_m1', 'shoulder_m1'], [1.0, 1.0])]
+    for msg in cases:
+        try:
+            expected = checked_joint_state('motor_command', msg, MOTORS, COMMAND_FIELDS,
+                                           ('effort',), subset=True)['effort']
+        except ValueError as err:
+            with pytest.raises(ValueError) as got:
+                motor_efforts(msg)
+            assert str(got.value) == str(err)
+        else:
+            assert motor_efforts(msg) == expected
 
 
 @pytest.mark.parametrize('lockstep', [False, True], ids=['free-running', 'lockstep'])

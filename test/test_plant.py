@@ -1,7 +1,8 @@
 """The 2-DOF arm plant (vsa_arm_sim.plant) against analytic expectations.
 
 Pins: spring tensions, joint torques (eq. 8) and actual stiffness (eq. 12 when
-taut, the exact slope otherwise) equal model.py's independent numpy versions;
+taut, the exact slope otherwise) equal model.py's independent numpy versions
+(``joint_torques`` alone gives the outputs' joint torques, to the bit);
 motor torque saturation and the motor equation; the rigid-body equations
 (M(q) from the textbook formula, gravity from model.gravity_torques, end-stop
 torques beyond model.limits +- margin, the power balance dE/dt = input power
@@ -93,6 +94,15 @@ def test_outputs_match_model(s):
     assert min(out.tension) >= 0.0
     assert out.contact_force == (0.0, 0.0)
     assert_allclose(out.stop_torque, stop_torques(DEFAULT, x), rtol=1e-13)
+
+
+@pytest.mark.parametrize('payload', [(0.0, 0.0), (0.4, 1.2)])
+def test_joint_torques_are_the_outputs_joint_torque(payload):
+    plant = ArmPlant(payload=payload)
+    rng = np.random.default_rng(3)
+    states = [state(s) for s in STATES] + [tuple(v) for v in rng.uniform(-2.5, 2.5, (200, 12))]
+    for x in states:       # taut, slack and fully slack tendons: the same floats
+        assert plant.joint_torques(x) == plant.outputs(x).joint_torque
 
 
 def test_stiffness_is_eq12_when_taut():

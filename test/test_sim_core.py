@@ -6,7 +6,8 @@ initial pose beyond the end stops, end stops too stiff for the RK4 step
 limit; commands merge by motor name and time out to zero torque once the
 state they answer is more than motor_command_timeout * step_rate states old
 (counted in published states: no step, no ageing; an answer to an older or
-unknown state is ignored); lockstep readiness needs every motor to answer
+unknown state is ignored), and a new motor_command_timeout resizes that window
+at once; lockstep readiness needs every motor to answer
 the newest state; the simulated time starts at one period; every numeric input outside
 its documented range (or non-finite) is refused by a ValueError naming the
 field while the last good value stays; a payload takes effect at the next
@@ -94,6 +95,25 @@ def test_commands_merge_and_time_out_in_states_not_wall_time():
     # However long the wall time between steps: ages count states only.
     c.published(c.time_ns)                                    # a repeat is the same state
     assert c.state_index == 6 and c.steps == 6
+
+
+def test_a_new_motor_command_timeout_resizes_the_command_window():
+    c = core(motor_command_timeout=3.0 / LOOP_RATE_HZ)
+    c.published(c.time_ns)
+    c.command({'shoulder_m1': 1.0}, c.time_ns)               # answers state 0
+    c.configure(dict(c.values, motor_command_timeout=5.0 / LOOP_RATE_HZ),
+                {'motor_command_timeout'})
+    assert c.command_window == 5 and c.authority.window == 5
+    assert stepped(c, 5) == (1.0, 0.0, 0.0, 0.0)             # state 0 is one of the last 5
+    assert stepped(c) == (0.0,) * 4
+    c.configure(dict(c.values, motor_command_timeout=1.0 / LOOP_RATE_HZ),
+                {'motor_command_timeout'})
+    c.published(c.time_ns)
+    c.command({'elbow_m1': 1.0}, c.time_ns)
+    assert stepped(c) == (0.0, 0.0, 1.0, 0.0)                # only the newest state counts
+    assert stepped(c) == (0.0,) * 4
+    with pytest.raises(ValueError, match='answers none of the last 1 motor_states'):
+        c.command({'elbow_m1': 1.0}, c.time_ns - round(1e9 / LOOP_RATE_HZ))
 
 
 def test_lockstep_ready_needs_every_motor_to_answer_the_newest_state():

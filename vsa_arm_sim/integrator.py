@@ -96,14 +96,32 @@ def arm_rk4_kernel(x, u, dt, substeps, k):
     m4 = (lim if m4 > lim else -lim if m4 < -lim else m4) * inv_jm
     q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4 = x
     h = dt / substeps
-    # (weight of this stage in the RK4 sum, offset of the next stage)
-    stages = ((h / 6.0, 0.5 * h), (h / 3.0, 0.5 * h), (h / 3.0, h), (h / 6.0, 0.0))
+    # (weight of the stage in the RK4 sum, its offset from x along the previous stage's
+    # slope); the first stage is x itself
+    stages = ((h / 6.0, 0.0), (h / 3.0, 0.5 * h), (h / 3.0, 0.5 * h), (h / 6.0, h))
+    # the previous stage's slope (numba wants every name bound before the loop)
+    W1 = W2 = A1 = A2 = V1 = V2 = V3 = V4 = B1 = B2 = B3 = B4 = 0.0
     for _ in range(substeps):
-        # stage state (capitals) starts at x; s* accumulate h * sum(b_i k_i)
-        Q1, Q2, W1, W2 = q1, q2, w1, w2
-        T1, T2, T3, T4, V1, V2, V3, V4 = t1, t2, t3, t4, v1, v2, v3, v4
+        # s* accumulate h * sum(b_i k_i)
         sq1 = sq2 = sw1 = sw2 = st1 = st2 = st3 = st4 = sv1 = sv2 = sv3 = sv4 = 0.0
         for wt, nx in stages:
+            # the stage state (capitals)
+            if nx:
+                Q1 = q1 + nx * W1
+                Q2 = q2 + nx * W2
+                W1 = w1 + nx * A1
+                W2 = w2 + nx * A2
+                T1 = t1 + nx * V1
+                T2 = t2 + nx * V2
+                T3 = t3 + nx * V3
+                T4 = t4 + nx * V4
+                V1 = v1 + nx * B1
+                V2 = v2 + nx * B2
+                V3 = v3 + nx * B3
+                V4 = v4 + nx * B4
+            else:
+                Q1, Q2, W1, W2 = q1, q2, w1, w2
+                T1, T2, T3, T4, V1, V2, V3, V4 = t1, t2, t3, t4, v1, v2, v3, v4
             # --- plant.accelerations, inlined ---
             x1 = rj * Q1
             x2 = rj * Q2
@@ -162,18 +180,6 @@ def arm_rk4_kernel(x, u, dt, substeps, k):
             sv2 += wt * B2
             sv3 += wt * B3
             sv4 += wt * B4
-            Q1 = q1 + nx * W1
-            Q2 = q2 + nx * W2
-            W1 = w1 + nx * A1
-            W2 = w2 + nx * A2
-            T1 = t1 + nx * V1
-            T2 = t2 + nx * V2
-            T3 = t3 + nx * V3
-            T4 = t4 + nx * V4
-            V1 = v1 + nx * B1
-            V2 = v2 + nx * B2
-            V3 = v3 + nx * B3
-            V4 = v4 + nx * B4
         q1 += sq1
         q2 += sq2
         w1 += sw1

@@ -82,8 +82,20 @@ from .sim_diagnostics import SimHealth
 THROTTLE_S = 2.0
 # motor_command: names, lengths and finite values here; the range (max_motor_effort) in the core
 COMMAND_FIELDS = {'effort': Bound(-math.inf, math.inf, 'N m', 'max_motor_effort')}
+_MOTOR_SET = frozenset(MOTORS)
 STATUS_FIELDS = ('payload_upper_arm_tip', 'payload_forearm_tip', 'stop_torque_shoulder',
                  'stop_torque_elbow', 'fault')
+
+
+def motor_efforts(msg) -> dict:
+    """{motor: tau_M [N m]} of a motor_command (JointStateData): names a subset of the
+    motors, finite efforts (their range is the core's); ValueError otherwise."""
+    names, efforts = msg.name, msg.effort
+    if len(names) == 1 and len(efforts) == 1 and names[0] in _MOTOR_SET \
+            and math.isfinite(efforts[0]):
+        return {names[0]: efforts[0]}          # one motor, as each motor_pid sends
+    return checked_joint_state('motor_command', msg, MOTORS, COMMAND_FIELDS, ('effort',),
+                               subset=True)['effort']
 
 
 def read_floats(raw: bytes):
@@ -104,6 +116,8 @@ class JointSimNode(PolledInputs, Node):
         values = declare_schema(self, schema)
         self.core = SimCore(self.params, values, jit=None if values['use_numba'] else False)
         self.lockstep, self.publish_clock = values['lockstep'], values['publish_clock']
+        # stamps: the simulated time, or the node clock (free-running without /clock)
+        self._node_clock = None if self.lockstep or self.publish_clock else self.get_clock()
         self._republish_period = values['lockstep_republish_period']
         self._last_step_wall = time.monotonic()
         self.rejections = Rejections(THROTTLE_S)   # refused inputs per topic
@@ -167,9 +181,7 @@ class JointSimNode(PolledInputs, Node):
     def _on_command(self, raw: bytes):
         try:
             msg = read_joint_state(raw)
-            got = checked_joint_state('motor_command', msg, MOTORS, COMMAND_FIELDS, ('effort',),
-                                      subset=True)
-            efforts = got['effort']
+            efforts = motor_efforts(msg)
             index = self.core.command(efforts, msg.stamp_ns)
         except ValueError as err:
             self._warn('motor_command', err)
@@ -193,37 +205,46 @@ class JointSimNode(PolledInputs, Node):
         # multi-step loop delay, which destabilises the closed loop. Skip ticks
         # closer than half a period to the last step: when the machine cannot
         # keep up, simulated time runs slower than wall time instead.
-        if time.monotonic() - self._last_step_wall < 0.5 / self.core.step_rate:
+        now = time.monotonic()
+        if now - self._last_step_wall < 0.5 / self.core.step_rate:
             return
-        self._step()
+        self._step(now)
 
     def _on_idle(self):
         if time.monotonic() - self._last_step_wall >= self._republish_period:
             self._publish()
 
-    def _step(self):
+    def _step(self, now=None):
+        """One step; ``now``: time.monotonic() of the tick, if read already."""
         if self._command_sub is not None:
             self.take_polled(self._command_sub)
         if not self.core.step() and self.core.fault:
             self.get_logger().error(self.core.fault, throttle_duration_sec=THROTTLE_S)
-        self._last_step_wall = time.monotonic()
+        self._last_step_wall = now = time.monotonic() if now is None else now
         self._publish()
-        self.health.stepped()
+        self.health.stepped(now)
 
     def _publish(self):
         core = self.core
-        x, out = core.state, core.outputs()
-        stamp = core.time_ns if self.lockstep or self.publish_clock else clock_ns(self.get_clock())
+        x = core.state
+        stamp = core.time_ns if self._node_clock is None else clock_ns(self._node_clock)
         core.published(stamp)
         sec, nanosec = stamp_parts(stamp)
         if self.pub_clock is not None and self.pub_clock[1].count:
             self.pub_clock[0].publish(encode_time(sec, nanosec))
         self.pub_joints.publish(
-            self._joint_states_out.encode(sec, nanosec, x[0:2], x[2:4], out.joint_torque))
+            self._joint_states_out.encode(sec, nanosec, x[0:2], x[2:4], core.joint_torque()))
         self.pub_motors.publish(
             self._motor_states_out.encode(sec, nanosec, x[4:8], x[8:12], core.applied))
-        # The loop needs only the two states above; each diagnostic output costs a
-        # message build + serialisation, so it goes out only while listened to.
+        # The loop needs only the two states above; each diagnostic output costs the
+        # plant's outputs, a message build and serialisation: only while listened to.
+        if self.pub_stiffness[1].count or self.pub_tension[1].count \
+                or self.pub_contact[1].count or self.pub_status[1].count:
+            self._publish_diagnostic_outputs()
+
+    def _publish_diagnostic_outputs(self):
+        core = self.core
+        out = core.outputs()
         for (pub, listeners), values, label, wanted in (
                 (self.pub_stiffness, out.stiffness, 'joints', True),
                 (self.pub_tension, out.tension, 'motors', True),

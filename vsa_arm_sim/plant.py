@@ -119,7 +119,7 @@ class ArmPlant:
         self.torque_limit = params.actuator.motor_torque_limit
         self.stop_positions = end_stops.positions(params)
         self.accelerations = _make_accelerations(self)
-        self._outputs = _make_outputs(self)
+        self._outputs, self._joint_torques = _make_outputs(self)
         self._energy = _make_energy(self)
 
     def with_payload(self, payload) -> 'ArmPlant':
@@ -129,7 +129,7 @@ class ArmPlant:
     def saturate(self, motor_torques):
         """Commanded motor torques clipped to +- actuator.motor_torque_limit [N m]."""
         lim = self.torque_limit
-        return tuple(lim if t > lim else -lim if t < -lim else float(t) for t in motor_torques)
+        return tuple([lim if t > lim else -lim if t < -lim else float(t) for t in motor_torques])
 
     def derivatives(self, t, x, u):
         """f(t, x, u): state derivative (12-tuple); t [s] is unused (autonomous)."""
@@ -143,6 +143,11 @@ class ArmPlant:
     def outputs(self, x) -> PlantOutputs:
         """Spring torques, tensions, stiffness, contact force, tip position, stop torques."""
         return self._outputs(*x)
+
+    def joint_torques(self, x) -> tuple:
+        """``outputs(x).joint_torque`` alone (tau_E per joint [N m], eq. 8): the part of
+        the outputs a loop needs every step."""
+        return self._joint_torques(x)
 
     def energy(self, x) -> float:
         """Total mechanical energy [J]: kinetic + gravity + springs + stop and contact springs.
@@ -270,10 +275,19 @@ def _make_outputs(plant):
     def slope(dl):
         return 2.0 * a * dl + b if dl >= 0.0 else (b if dl > slack_end else 0.0)
 
+    def stretches(q1, q2, t1, t2, t3, t4):
+        x1 = rj * q1
+        x2 = rj * q2
+        return (rs * t1 - x1, rs * t2 + x1, rs * t3 - x2, rs * t4 + x2)
+
+    def joint_torques(x):
+        d1, d2, d3, d4 = stretches(x[0], x[1], x[4], x[5], x[6], x[7])
+        return (rj * (force(d1) - force(d2)), rj * (force(d3) - force(d4)))
+
     def outputs(q1, q2, w1, w2, t1, t2, t3, t4, v1, v2, v3, v4):
-        dls = (rs * t1 - rj * q1, rs * t2 + rj * q1, rs * t3 - rj * q2, rs * t4 + rj * q2)
-        f = tuple(force(dl) for dl in dls)
-        s = tuple(slope(dl) for dl in dls)
+        dls = stretches(q1, q2, t1, t2, t3, t4)
+        f = tuple([force(dl) for dl in dls])
+        s = tuple([slope(dl) for dl in dls])
         s1, c1 = math.sin(q1), math.cos(q1)
         s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
         tip = (l1 * s1 + l2 * s12, -l1 * c1 - l2 * c12)
@@ -292,7 +306,7 @@ def _make_outputs(plant):
             stop_torque=(_stop_torque(q1, w1, lo1, hi1, ks1, cs1),
                          _stop_torque(q2, w2, lo2, hi2, ks2, cs2)))
 
-    return outputs
+    return outputs, joint_torques
 
 
 def _make_energy(plant):

@@ -150,14 +150,14 @@ class SimCore:
 
     def __init__(self, params, values: dict, jit=None):
         self.params = params
-        self.values = dict(values)
         self.lockstep = bool(values['lockstep'])
         self.step_rate = float(values['step_rate'])
         self.steps = 0                       # simulated time: see time_ns, never reset
         self.sim = Simulation(self._plant(values, NO_PAYLOAD), 1.0 / self.step_rate,
                               values['substeps'], self._initial(values), jit=jit,
                               contact_peak=True)
-        self.authority = CommandAuthority(MOTORS, self.command_window)
+        self.authority = CommandAuthority(MOTORS)
+        self._set_values(values)
         self._clear_inputs()
 
     @property
@@ -168,7 +168,7 @@ class SimCore:
     @property
     def command_window(self) -> int:
         """How many of the newest states a command may answer and still be in force."""
-        return max(1, round(self.values['motor_command_timeout'] * self.step_rate))
+        return self._window
 
     # --- configuration ---------------------------------------------------------
 
@@ -188,9 +188,15 @@ class SimCore:
         self._joint_box = (lo1 - extra, hi1 + extra, lo2 - extra, hi2 + extra)
         return plant
 
+    def _set_values(self, values):
+        self.values = dict(values)
+        self._max_effort = values['max_motor_effort']
+        self._window = max(1, round(values['motor_command_timeout'] * self.step_rate))
+        self.authority.window = self._window
+
     def configure(self, values: dict, changed=()):
         """Apply a validated parameter set; ``changed``: the names that changed."""
-        self.values = dict(values)
+        self._set_values(values)
         self.sim.substeps = int(values['substeps'])
         if any(n.startswith('initial.') for n in changed):
             self.sim.x0 = self._initial(values)          # takes effect on reset
@@ -202,7 +208,6 @@ class SimCore:
     def published(self, stamp_ns: int):
         """The node published the present state stamped ``stamp_ns`` (a repeat of the
         newest stamp is the same state)."""
-        self.authority.window = self.command_window
         self.authority.published(stamp_ns)
 
     @property
@@ -217,17 +222,18 @@ class SimCore:
         if not efforts:
             raise ValueError('motor_command.name: no motor named; expected a subset of '
                              f'{", ".join(MOTORS)}')
-        limit = self.values['max_motor_effort']
-        bad = {m: v for m, v in efforts.items() if not abs(v) <= limit}
-        if bad:
-            raise ValueError(f'motor_command.effort: {bad} outside [-{limit:g}, {limit:g}] N m '
-                             f'(max_motor_effort)')
+        limit = self._max_effort
+        for v in efforts.values():
+            if not abs(v) <= limit:
+                bad = {m: v for m, v in efforts.items() if not abs(v) <= limit}
+                raise ValueError(f'motor_command.effort: {bad} outside [-{limit:g}, {limit:g}] '
+                                 f'N m (max_motor_effort)')
         index = self.authority.index_of(stamp_ns)
         if index is None:
             raise ValueError(self.authority.judge(list(efforts), stamp_ns))
         for name, effort in efforts.items():
             self._commands[name] = (float(effort), index)
-        if self.lockstep and index == self.state_index:
+        if self.lockstep and index == self.authority.state_index:
             self._fresh.update(efforts)
         return index
 
@@ -256,14 +262,11 @@ class SimCore:
         return tuple(v)
 
     def _motor_torques(self):
-        if self.lockstep:
-            return tuple(self._commands[m][0] if m in self._commands else 0.0 for m in MOTORS)
-        oldest = self.state_index - self.command_window
-        out = []
-        for m in MOTORS:
-            cmd = self._commands.get(m)
-            out.append(cmd[0] if cmd is not None and cmd[1] > oldest else 0.0)
-        return tuple(out)
+        # (tau_M, index of the state it answers) per motor, None before the first
+        commands = [self._commands.get(m) for m in MOTORS]
+        # lockstep: in force until the next; free-running: while it answers a recent state
+        oldest = -math.inf if self.lockstep else self.authority.state_index - self._window
+        return tuple([c[0] if c is not None and c[1] > oldest else 0.0 for c in commands])
 
     # --- stepping --------------------------------------------------------------
 
@@ -315,6 +318,10 @@ class SimCore:
     def outputs(self):
         """PlantOutputs of ``state``."""
         return self.sim.plant.outputs(self.state)
+
+    def joint_torque(self):
+        """``outputs().joint_torque`` alone: tau_E per joint [N m] of ``state``."""
+        return self.sim.plant.joint_torques(self.state)
 
     def contact_force(self, outputs=None):
         """(F_x, F_y) [N] to publish: F_y the largest over the last step's RK4 sub-steps

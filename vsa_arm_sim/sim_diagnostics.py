@@ -27,7 +27,9 @@ class SimHealth:
         self.health = NodeHealth(
             node, LoopHealth(None if lockstep else core.step_rate,
                              [Input(m, command_timeout) for m in MOTORS]),
-            extra=self._extra, input_clock=None if lockstep else self._state_time)
+            extra=self._extra, input_clock=None if lockstep else self._state_time,
+            clock=time.monotonic)
+        self._received = self.health.core.received
         self._mark = (time.monotonic(), core.time_ns)    # start of the real-time window
 
     def _state_time(self):
@@ -35,13 +37,14 @@ class SimHealth:
 
     def commanded(self, motors, index):
         """Commands for ``motors`` that answer state ``index`` arrived."""
-        t = self.health.now() if self.lockstep else index * self.period_s
+        t = time.monotonic() if self.lockstep else index * self.period_s
         for motor in motors:
-            self.health.received(motor, t)
+            self._received(motor, t)
 
-    def stepped(self):
+    def stepped(self, now):
+        """A step at ``now`` [s, time.monotonic()]."""
         self.health.core.fault = self.core.fault
-        self.health.cycle()
+        self.health.cycle(now)
 
     def configure(self, values):
         for motor in MOTORS:
