@@ -249,7 +249,7 @@ def make_arm_stepper(plant: ArmPlant, jit=None):
 
     def step(x, u, dt, substeps=1):
         # The compiled signature takes tuples (their numbers are converted); a
-        # list or array is turned into one here: a failed dispatch costs ~0.2 ms.
+        # list or array is turned into one here (a failed dispatch is slow).
         if type(x) is not tuple:
             x = tuple(float(v) for v in x)
         if type(u) is not tuple:

@@ -262,11 +262,11 @@ class SimCore:
         return tuple(v)
 
     def _motor_torques(self):
-        # (tau_M, index of the state it answers) per motor, None before the first
-        commands = [self._commands.get(m) for m in MOTORS]
         # lockstep: in force until the next; free-running: while it answers a recent state
         oldest = -math.inf if self.lockstep else self.authority.state_index - self._window
-        return tuple([c[0] if c is not None and c[1] > oldest else 0.0 for c in commands])
+        # (tau_M, index of the state it answers) per motor, None before the first
+        return tuple([c[0] if c is not None and c[1] > oldest else 0.0
+                      for c in map(self._commands.get, MOTORS)])
 
     # --- stepping --------------------------------------------------------------
 
