@@ -7,10 +7,11 @@ reproduce the offline plant run to rounding, and joint_sim/status reports the
 payload; commands merge by motor name, saturate, and time out to zero torque
 after motor_command_timeout; a command must answer one of the plant's recent
 motor states (its stamp), else it is refused and counted per motor with a
-warning naming the motor; a motor_command is judged as inputs.checked_joint_state
-judges it (names a subset of the motors, finite efforts); external_torque deflects the joint; bad input
-(non-finite, out of range, wrong names or lengths) and malformed bytes on
-every subscription are refused with a warning naming the topic while the
+warning naming the motor; a motor_command is judged as
+inputs.checked_joint_state judges it (names a subset of the motors, finite
+efforts); external_torque deflects the joint; bad input (non-finite, out of
+range, wrong names or lengths) and malformed bytes on every subscription are
+refused with a warning naming the topic while the
 last good input stays and the node keeps stepping; a diverging plant stops,
 reports ``fault`` and publishes the held state until ~/reset; ~/reset
 restores the initial state; a command answering a state older than
@@ -36,12 +37,12 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from vsa_arm_control import config
+from vsa_arm_control.inputs import checked_joint_state
 from vsa_arm_control.model import ArmParams, MOTORS
 from vsa_arm_control.rates import LOOP_RATE_HZ, SIM_SUBSTEPS
 from vsa_arm_control.ros_common import float_array, joint_state
-from vsa_arm_sim.integrator import Simulation
-from vsa_arm_control.inputs import checked_joint_state
 from vsa_arm_control.wire import JointStateData
+from vsa_arm_sim.integrator import Simulation
 from vsa_arm_sim.joint_sim_node import COMMAND_FIELDS, STATUS_FIELDS, JointSimNode, \
     motor_efforts
 from vsa_arm_sim.plant import ArmPlant, initial_state

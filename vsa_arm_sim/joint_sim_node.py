@@ -85,6 +85,8 @@ COMMAND_FIELDS = {'effort': Bound(-math.inf, math.inf, 'N m', 'max_motor_effort'
 _MOTOR_SET = frozenset(MOTORS)
 STATUS_FIELDS = ('payload_upper_arm_tip', 'payload_forearm_tip', 'stop_torque_shoulder',
                  'stop_torque_elbow', 'fault')
+# the layout label of each diagnostic_values entry
+DIAGNOSTIC_LABELS = ('joints', 'motors', 'xy', ','.join(STATUS_FIELDS))
 
 
 def motor_efforts(msg) -> dict:
@@ -96,6 +98,16 @@ def motor_efforts(msg) -> dict:
         return {names[0]: efforts[0]}          # one motor, as each motor_pid sends
     return checked_joint_state('motor_command', msg, MOTORS, COMMAND_FIELDS, ('effort',),
                                subset=True)['effort']
+
+
+def diagnostic_values(core) -> tuple:
+    """The data of joint_stiffness, spring_tension, contact_force (None without the
+    contact) and joint_sim/status for ``core``'s present state."""
+    out = core.outputs()
+    plant = core.sim.plant
+    return (out.stiffness, out.tension,
+            core.contact_force(out) if plant.contact.enabled else None,
+            plant.payload + out.stop_torque + (1.0 if core.fault else 0.0,))
 
 
 def read_floats(raw: bytes):
@@ -238,22 +250,13 @@ class JointSimNode(PolledInputs, Node):
             self._motor_states_out.encode(sec, nanosec, x[4:8], x[8:12], core.applied))
         # The loop needs only the two states above; each diagnostic output costs the
         # plant's outputs, a message build and serialisation: only while listened to.
-        if self.pub_stiffness[1].count or self.pub_tension[1].count \
-                or self.pub_contact[1].count or self.pub_status[1].count:
-            self._publish_diagnostic_outputs()
-
-    def _publish_diagnostic_outputs(self):
-        core = self.core
-        out = core.outputs()
-        for (pub, listeners), values, label, wanted in (
-                (self.pub_stiffness, out.stiffness, 'joints', True),
-                (self.pub_tension, out.tension, 'motors', True),
-                (self.pub_contact, core.contact_force(out), 'xy',
-                 core.sim.plant.contact.enabled),
-                (self.pub_status, core.sim.plant.payload + out.stop_torque
-                 + (1.0 if core.fault else 0.0,), ','.join(STATUS_FIELDS), True)):
-            if wanted and listeners.count:
-                pub.publish(float_array(values, label))
+        outputs = (self.pub_stiffness, self.pub_tension, self.pub_contact, self.pub_status)
+        if outputs[0][1].count or outputs[1][1].count or outputs[2][1].count \
+                or outputs[3][1].count:
+            for (pub, listeners), values, label in zip(outputs, diagnostic_values(core),
+                                                       DIAGNOSTIC_LABELS):
+                if values is not None and listeners.count:
+                    pub.publish(float_array(values, label))
 
     def _on_reset(self, request, response):
         if self._command_sub is not None:
