@@ -83,8 +83,32 @@ THROTTLE_S = 2.0
 LOCKSTEP_IDLE_CHECK_S = 0.02    # s (wall): lockstep, no step this long: judge command ages
 # motor_command: names, lengths and finite values here; the range (max_motor_effort) in the core
 COMMAND_FIELDS = {'effort': Bound(-math.inf, math.inf, 'N m', 'max_motor_effort')}
+_MOTOR_SET = frozenset(MOTORS)
 STATUS_FIELDS = ('payload_upper_arm_tip', 'payload_forearm_tip', 'stop_torque_shoulder',
                  'stop_torque_elbow', 'fault')
+# the layout label of each diagnostic_values entry
+DIAGNOSTIC_LABELS = ('joints', 'motors', 'xy', ','.join(STATUS_FIELDS))
+
+
+def motor_efforts(msg) -> dict:
+    """{motor: tau_M [N m]} of a motor_command (JointStateData): names a subset of the
+    motors, finite efforts (their range is the core's); ValueError otherwise."""
+    names, efforts = msg.name, msg.effort
+    if len(names) == 1 and len(efforts) == 1 and names[0] in _MOTOR_SET \
+            and math.isfinite(efforts[0]):
+        return {names[0]: efforts[0]}          # one motor, as each motor_pid sends
+    return checked_joint_state('motor_command', msg, MOTORS, COMMAND_FIELDS, ('effort',),
+                               subset=True)['effort']
+
+
+def diagnostic_values(core) -> tuple:
+    """The data of joint_stiffness, spring_tension, contact_force (None without the
+    contact) and joint_sim/status for ``core``'s present state."""
+    out = core.outputs()
+    plant = core.sim.plant
+    return (out.stiffness, out.tension,
+            core.contact_force(out) if plant.contact.enabled else None,
+            plant.payload + out.stop_torque + (1.0 if core.fault else 0.0,))
 
 
 def read_floats(raw: bytes):
@@ -105,6 +129,8 @@ class JointSimNode(PolledInputs, Node):
         values = declare_schema(self, schema)
         self.core = SimCore(self.params, values, jit=None if values['use_numba'] else False)
         self.lockstep, self.publish_clock = values['lockstep'], values['publish_clock']
+        # stamps: the simulated time, or the node clock (free-running without /clock)
+        self._node_clock = None if self.lockstep or self.publish_clock else self.get_clock()
         self._republish_period = values['lockstep_republish_period']
         self._last_step_wall = time.monotonic()
         self.rejections = Rejections(THROTTLE_S)   # refused inputs per topic
@@ -170,9 +196,7 @@ class JointSimNode(PolledInputs, Node):
     def _on_command(self, raw: bytes):
         try:
             msg = read_joint_state(raw)
-            got = checked_joint_state('motor_command', msg, MOTORS, COMMAND_FIELDS, ('effort',),
-                                      subset=True)
-            efforts = got['effort']
+            efforts = motor_efforts(msg)
             index = self.core.command(efforts, msg.stamp_ns)
         except ValueError as err:
             self._warn('motor_command', err)
@@ -196,9 +220,10 @@ class JointSimNode(PolledInputs, Node):
         # multi-step loop delay, which destabilises the closed loop. Skip ticks
         # closer than half a period to the last step: when the machine cannot
         # keep up, simulated time runs slower than wall time instead.
-        if time.monotonic() - self._last_step_wall < 0.5 / self.core.step_rate:
+        now = time.monotonic()
+        if now - self._last_step_wall < 0.5 / self.core.step_rate:
             return
-        self._step()
+        self._step(now)
 
     def _on_idle(self):
         now = time.monotonic()
@@ -208,38 +233,37 @@ class JointSimNode(PolledInputs, Node):
             self._last_republish = now
             self._publish()
 
-    def _step(self):
+    def _step(self, now=None):
+        """One step; ``now``: time.monotonic() of the tick, if read already."""
         if self._command_sub is not None:
             self.take_polled(self._command_sub)
         if not self.core.step() and self.core.fault:
             self.get_logger().error(self.core.fault, throttle_duration_sec=THROTTLE_S)
-        self._last_step_wall = time.monotonic()
+        self._last_step_wall = now = time.monotonic() if now is None else now
         self._publish()
-        self.health.stepped()
+        self.health.stepped(now)
 
     def _publish(self):
         core = self.core
-        x, out = core.state, core.outputs()
-        stamp = core.time_ns if self.lockstep or self.publish_clock else clock_ns(self.get_clock())
+        x = core.state
+        stamp = core.time_ns if self._node_clock is None else clock_ns(self._node_clock)
         core.published(stamp)
         sec, nanosec = stamp_parts(stamp)
         if self.pub_clock is not None and self.pub_clock[1].count:
             self.pub_clock[0].publish(encode_time(sec, nanosec))
         self.pub_joints.publish(
-            self._joint_states_out.encode(sec, nanosec, x[0:2], x[2:4], out.joint_torque))
+            self._joint_states_out.encode(sec, nanosec, x[0:2], x[2:4], core.joint_torque()))
         self.pub_motors.publish(
             self._motor_states_out.encode(sec, nanosec, x[4:8], x[8:12], core.applied))
-        # The loop needs only the two states above; each diagnostic output costs a
-        # message build + serialisation, so it goes out only while listened to.
-        for (pub, listeners), values, label, wanted in (
-                (self.pub_stiffness, out.stiffness, 'joints', True),
-                (self.pub_tension, out.tension, 'motors', True),
-                (self.pub_contact, core.contact_force(out), 'xy',
-                 core.sim.plant.contact.enabled),
-                (self.pub_status, core.sim.plant.payload + out.stop_torque
-                 + (1.0 if core.fault else 0.0,), ','.join(STATUS_FIELDS), True)):
-            if wanted and listeners.count:
-                pub.publish(float_array(values, label))
+        # The loop needs only the two states above; each diagnostic output costs the
+        # plant's outputs, a message build and serialisation: only while listened to.
+        outputs = (self.pub_stiffness, self.pub_tension, self.pub_contact, self.pub_status)
+        if outputs[0][1].count or outputs[1][1].count or outputs[2][1].count \
+                or outputs[3][1].count:
+            for (pub, listeners), values, label in zip(outputs, diagnostic_values(core),
+                                                       DIAGNOSTIC_LABELS):
+                if values is not None and listeners.count:
+                    pub.publish(float_array(values, label))
 
     def _on_reset(self, request, response):
         if self._command_sub is not None:
