@@ -169,9 +169,9 @@ def timed_sim(timing):
             timing['steps'] += 1
             return x
 
-        def callback():
+        def callback(now=None):
             t0 = clock()
-            node_step()
+            node_step(now)
             timing['callback_s'] += clock() - t0
         node.core.sim.step, node._step = step, callback
         timing['jit'] = bool(getattr(node.core.sim._step, 'jit', False))
