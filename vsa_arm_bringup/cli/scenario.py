@@ -38,8 +38,12 @@ class Terminated(Exception):
     """SIGTERM: leave the run so that recordings are closed (finally blocks)."""
 
 
+_TERMINATED = []
+
+
 def _on_sigterm(_signum, _frame):
     signal.signal(signal.SIGTERM, signal.SIG_IGN)     # one stop; closing is not interrupted
+    _TERMINATED.append(True)
     raise Terminated()
 
 
@@ -84,7 +88,11 @@ def main(args):
             print(f'{module.NAME} ({module.FIGURE}, {mode}): '
                   + ', '.join(str(p) for p in paths.values()))
             print('\n'.join(headlines(module, result_document(module, results, mode))))
-    except Terminated:
+    except Exception:
+        # Raised in a callback that rclpy called from C++ (a message being built),
+        # Terminated reaches here wrapped in another exception: the flag tells.
+        if not _TERMINATED:
+            raise
         print('vsa_arm scenario: terminated; recordings closed', file=sys.stderr)
         return 143
     finally:
