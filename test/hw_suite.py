@@ -97,11 +97,13 @@ class HardwareSuite(RosHarness):
         return bool(self.spin_until(there, timeout))
 
     def status(self):
-        """The latest bridge diagnostics as {status name: (level, message, values)}."""
+        """The latest bridge diagnostics as {status name without the namespace: (level,
+        message, values)}: 'hardware_bridge', 'hardware_bridge: <motor> drive'."""
         out = {}
         for msg in self.diagnostics:
             for s in msg.status:
-                if s.name.startswith('hardware_bridge'):
-                    out[s.name] = (s.level[0] if isinstance(s.level, bytes) else s.level,
+                name = s.name.rsplit('/', 1)[-1]
+                if name.startswith('hardware_bridge'):
+                    out[name] = (s.level[0] if isinstance(s.level, bytes) else s.level,
                                    s.message, {kv.key: kv.value for kv in s.values})
         return out

@@ -21,7 +21,9 @@ and independent of the machine's load:
 * a drive fault trips and is reported with its code; enabling is refused
   until recover, which resets the fault and enables again;
 * q from tensions or from a joint encoder agrees with the plant; tension zeroing;
-* every frame the bridge sent was accepted by the drives (nothing refused).
+* every frame the bridge sent was accepted by the drives (nothing refused);
+* its /diagnostics report is named by the node's full name, so the launcher shows
+  its rate as the loop's and logs a late command at once.
 """
 
 import math
@@ -218,3 +220,31 @@ def test_tension_zeroing_recovers_the_motor_angles():
     slack = Lockstep(**{'zeroing.mode': 'tension', 'zeroing.min_tension': 100.0})
     with pytest.raises(ValueError, match='below'):
         slack.configure()
+
+
+def test_the_launcher_takes_the_bridges_report_as_the_loops_and_names_a_late_command():
+    from builtin_interfaces.msg import Time
+    from vsa_arm_bringup.monitor import DiagnosticsListener, loop_text
+    from vsa_arm_bringup.watch import SuiteWatch
+    from vsa_arm_hw.bridge_bus import CycleStats
+    from vsa_arm_hw.diagnostics import entries
+    from vsa_arm_hw.hardware_bridge_node import diagnostic_array
+    ls = Lockstep()
+    ls.configure()
+    enabled(ls)
+    stats = CycleStats()
+    for k in range(501):                                   # 1 s at 500 Hz
+        stats.cycle(10.0 + k * PERIOD)
+    watch = SuiteWatch(['joint_sim', 'hardware_bridge'])
+    listener = DiagnosticsListener.__new__(DiagnosticsListener)   # no node: the mapping only
+    listener.watch, listener.prefix = watch, '/vsa_arm/'
+    ls.core.set_setpoint(ls.t, {m: 0.3 for m in ('shoulder_m1', 'shoulder_m2', 'elbow_m1',
+                                                  'elbow_m2')})
+    ls.cycle(30)                                           # 60 ms without a setpoint: late
+    rows = entries(ls.core, stats, ls.t, '/vsa_arm/hardware_bridge')
+    assert [r[0] for r in rows][:2] == ['/vsa_arm/hardware_bridge',
+                                        '/vsa_arm/hardware_bridge: shoulder_m1 drive']
+    listener._on_array(diagnostic_array(rows, Time()))
+    assert loop_text(watch) == 'loop 500.0/500 Hz'
+    lines = watch.warnings(0.0)
+    assert len(lines) == 1 and lines[0].startswith('hardware_bridge: motor_setpoint late for')

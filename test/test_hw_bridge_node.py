@@ -82,7 +82,7 @@ def test_lifecycle_services_fault_halt_and_recover():
         assert arm.spin_until(lambda: 'elbow_m1' in (arm.bridge.bus.core.trip or ''), 10.0)
         assert arm.spin_until(lambda: '0x2310' in arm.status().get(
             'hardware_bridge: elbow_m1 drive', (0, '', {}))[2].get('error_code', ''), 10.0)
-        assert arm.spin_until(lambda: arm.status()['hardware_bridge: bridge'][0] == 2, 5.0)
+        assert arm.spin_until(lambda: arm.status()['hardware_bridge'][0] == 2, 5.0)
         arm.spin_for(0.3)
         states = drive_states(arm)
         assert states[2] is S.FAULT and states.count(S.QUICK_STOP_ACTIVE) == 3
@@ -118,4 +118,4 @@ def test_bus_silence_quick_stops_and_is_reported():
         assert arm.spin_until(lambda: drive_states(arm) == [S.QUICK_STOP_ACTIVE] * 4, 10.0)
         assert time.monotonic() - silent_at >= 2.5          # consumer time 3 s (CI timing)
         assert arm.spin_until(lambda: 'bus silence' in arm.status().get(
-            'hardware_bridge: bridge', (0, ''))[1], 5.0)
+            'hardware_bridge', (0, ''))[1], 5.0)

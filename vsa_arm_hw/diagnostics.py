@@ -1,11 +1,13 @@
 """The bridge's health as plain entries for /diagnostics (pure, no rclpy).
 
-``entries(core, stats, now)`` -> [(name, level, message, {key: value})] with
+``entries(core, stats, now, name)`` -> [(name, level, message, {key: value})] with
 level 0 OK, 1 WARN, 2 ERROR (diagnostic_msgs/DiagnosticStatus levels): one for
 the bridge (achieved rate, late and incomplete cycles, SYNC -> replies
 latency, trip, stale and late commands named, command ages) and one per drive (power
 state, mode, error code 0x603F / last EMCY, NMT state from its heartbeat, age
-of its heartbeat, missed replies).
+of its heartbeat, missed replies). The bridge's status is named by the node's
+fully qualified name (as every node of the suite reports, so the launcher
+judges it and shows its rate), each drive's ``<name>: <motor> drive``.
 """
 
 import math
@@ -48,6 +50,7 @@ def entries(core, stats, now, name='hardware_bridge'):
         'command_mode': c.command_mode,
         'rate_nominal_hz': f'{c.rate:g}',
         'rate_achieved_hz': f'{stats.rate:.1f}',
+        'window_s': f'{(stats.last or 0.0) - (stats.started or 0.0):.3f}',   # the rate's window
         'cycles': str(stats.cycles),
         'cycles_with_every_reply': str(stats.complete),
         'late_cycles': str(stats.late),
@@ -59,7 +62,7 @@ def entries(core, stats, now, name='hardware_bridge'):
         **{f'command_age_{m}_s': (f'{a:.3f}' if math.isfinite(a) else 'never')
            for m, a in ages.items()},
     }
-    out = [(f'{name}: bridge', level, message, bridge)]
+    out = [(name, level, message, bridge)]
     for d in core.drives:
         faulted = ds.is_faulted(d.state)
         lvl = ERROR if faulted else (WARN if d.state is None or

@@ -230,10 +230,11 @@ class BridgeReports:
         self._last = time.monotonic()
         node, bus = self.node, self.node.bus
         if bus is None:
-            rows = [(f'{node.get_name()}: bridge', 1, 'not configured', {})]
+            rows = [(node.get_fully_qualified_name(), 1, 'not configured', {})]
         else:
             with bus.lock:
-                rows = entries(bus.core, bus.stats, time.monotonic(), node.get_name())
+                rows = entries(bus.core, bus.stats, time.monotonic(),
+                               node.get_fully_qualified_name())
         self.publisher.publish(diagnostic_array(rows, node.get_clock().now().to_msg()))
 
 
