@@ -10,7 +10,7 @@ gap restarts the observer. In the running suite (SuiteHarness, the estimator
 is one of its nodes) estimated/stiffness is within 2 % of joint_stiffness and
 estimated/external_torque within 5 % of the external_torque the simulator
 applies, once at rest; bad input is refused naming the field. The node's quick
-input check (estimator_node.checked_fields) agrees with inputs.checked_joint_state.
+input check (inputs.checked_in_order) agrees with inputs.checked_joint_state.
 """
 
 import math
@@ -152,7 +152,7 @@ def test_in_the_suite_estimates_match_the_simulator():
 def test_the_quick_input_check_agrees_with_checked_joint_state(names, position, velocity,
                                                                effort):
     from vsa_arm_control.estimator import INPUT_RANGES
-    from vsa_arm_control.estimator_node import checked_fields
+    from vsa_arm_control.inputs import checked_in_order
     from vsa_arm_control.inputs import checked_joint_state
     from vsa_arm_control.wire import JointStateData
     msg = JointStateData(1, 2, '', names, position, velocity, effort)
@@ -162,10 +162,10 @@ def test_the_quick_input_check_agrees_with_checked_joint_state(names, position, 
         slow = checked_joint_state(*args)
     except ValueError as exc:
         with pytest.raises(ValueError) as refused:
-            checked_fields(*args)
+            checked_in_order(*args)
         assert str(refused.value) == str(exc)
     else:
         expected = {f: tuple(slow[f][j] for j in model.JOINTS) if f in slow else None
                     for f in ('position', 'velocity', 'effort')}
         assert {f: tuple(v) if v is not None else None
-                for f, v in checked_fields(*args).items()} == expected
+                for f, v in checked_in_order(*args).items()} == expected

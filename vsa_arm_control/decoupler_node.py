@@ -52,7 +52,7 @@ from .diagnostics import NodeHealth
 from .health import Input, LoopHealth
 from .equilibrium import stiffness_rejection
 from .graph_watch import WriterWatch
-from .inputs import Rejections, Throttle, checked_joint_state
+from .inputs import Rejections, Throttle, checked_in_order, checked_joint_state
 from .model import MODEL_SCHEMA, ArmParams, arm_params_from
 from .parameters import Param, Schema
 from .plant_clock import REPEAT, UPDATE, WAIT, PlantClock
@@ -269,44 +269,15 @@ def joint_sample(raw, joints, last_stamp_ns=None):
     joint_states, ``joints`` order; ValueError naming the field when it is malformed, out
     of range or stamped before ``last_stamp_ns``."""
     msg = read_joint_state(raw)
-    if _plain_sample(msg, joints):      # the usual message: in order and in range
-        sample = list(msg.position), list(msg.velocity), list(msg.effort) or None
-    else:                               # reorder it, or say what is wrong with it
-        got = checked_joint_state('joint_states', msg, joints, _STATE_RANGES,
-                                  ('position', 'velocity'))
-        effort = got.get('effort')
-        sample = ([got['position'][j] for j in joints], [got['velocity'][j] for j in joints],
-                  [effort[j] for j in joints] if effort else None)
+    got = checked_in_order('joint_states', msg, joints, INPUT_RANGES['joint_states'],
+                           ('position', 'velocity'))
+    effort = got['effort']
+    sample = list(got['position']), list(got['velocity']), list(effort) if effort else None
     stamp_ns = msg.stamp_ns
     if last_stamp_ns is not None and stamp_ns < last_stamp_ns:
         raise ValueError(f'joint_states.header.stamp goes back by '
                          f'{(last_stamp_ns - stamp_ns) * 1e-9:.6g} s')
     return (stamp_ns, *sample)
-
-
-_STATE_RANGES = INPUT_RANGES['joint_states']
-
-
-def _plain_sample(msg, joints) -> bool:
-    """True when a joint_states names ``joints`` (distinct) in their order with every value
-    in its INPUT_RANGES bound, effort possibly empty: what checked_joint_state accepts
-    as it is."""
-    n = len(joints)
-    position, velocity, effort = msg.position, msg.velocity, msg.effort
-    if msg.name != tuple(joints) or len(set(joints)) != n or len(position) != n \
-            or len(velocity) != n or len(effort) not in (0, n):
-        return False
-    ranges = _STATE_RANGES
-    return _within(position, ranges['position']) and _within(velocity, ranges['velocity']) \
-        and _within(effort, ranges['effort'])
-
-
-def _within(values, bound) -> bool:
-    low, high = bound.low, bound.high
-    for v in values:
-        if not low <= v <= high:        # NaN too
-            return False
-    return True
 
 
 def stiffness_updates(raw, joints):

@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from .estimator import ESTIMATOR_SCHEMA, INPUT_RANGES, Estimator
 from .diagnostics import steady_clock
 from .graph_watch import WriterWatch
-from .inputs import Rejections, checked_array, checked_joint_state
+from .inputs import Rejections, checked_array, checked_in_order, within
 from .model import JOINTS, MOTORS, arm_params_from
 from .plant_clock import UPDATE, PlantClock
 from .ros_common import PolledInputs, float_array, latest_value_qos, on_demand_publisher, \
@@ -116,7 +116,7 @@ class EstimatorNode(PolledInputs, Node):
         """Take a joint_states sample; its stamp [ns], or None when it is refused."""
         try:
             msg = read_joint_state(raw)
-            got = checked_fields('joint_states', msg, JOINTS, INPUT_RANGES['joint_states'],
+            got = checked_in_order('joint_states', msg, JOINTS, INPUT_RANGES['joint_states'],
                                  ('position', 'velocity'))
         except ValueError as err:
             self._refuse('joint_states', err)
@@ -127,7 +127,7 @@ class EstimatorNode(PolledInputs, Node):
 
     def _on_motor_states(self, raw):
         try:
-            got = checked_fields('motor_states', read_joint_state(raw), MOTORS,
+            got = checked_in_order('motor_states', read_joint_state(raw), MOTORS,
                                  INPUT_RANGES['motor_states'])
         except ValueError as err:
             self._refuse('motor_states', err)
@@ -139,7 +139,7 @@ class EstimatorNode(PolledInputs, Node):
             values = read_float_array(raw)
             bound = INPUT_RANGES['spring_tension']['data']
             self.core.tensions = values if len(values) == len(MOTORS) and \
-                _within(values, bound) else checked_array('spring_tension', values, MOTORS, bound)
+                within(values, bound) else checked_array('spring_tension', values, MOTORS, bound)
         except ValueError as err:
             self._refuse('spring_tension', err)
 
@@ -178,36 +178,6 @@ def estimate_message(rows, labels) -> Float64MultiArray:
         MultiArrayDimension(label='joints:' + ','.join(JOINTS), size=len(JOINTS),
                             stride=len(JOINTS))]
     return msg
-
-
-def _within(values, bound) -> bool:
-    """Every value within the (finite) ``bound``; a NaN or inf is not."""
-    low, high = bound.low, bound.high
-    for value in values:
-        if not low <= value <= high:
-            return False
-    return True
-
-
-def checked_fields(topic, msg, names, ranges, required=('position',)):
-    """{field: values in ``names`` order, or None for an empty optional field} of a
-    JointStateData: inputs.checked_joint_state, whose reasons it raises, with a quick
-    path for a message that lists ``names`` in that order."""
-    if msg.name == names:
-        out = {}
-        for field, bound in ranges.items():
-            values = getattr(msg, field)
-            if not values and field not in required:
-                out[field] = None
-            elif len(values) == len(names) and _within(values, bound):
-                out[field] = values
-            else:
-                break
-        else:
-            return out
-    got = checked_joint_state(topic, msg, names, ranges, required)
-    return {field: tuple(got[field][n] for n in names) if field in got else None
-            for field in ranges}
 
 
 def main(args=None):

@@ -98,6 +98,37 @@ def checked_joint_state(topic, msg, names, ranges, required=('position',), subse
     return out
 
 
+def within(values, bound) -> bool:
+    """Every value within ``bound`` (a NaN is not; with finite bounds neither is an inf)."""
+    low, high = bound.low, bound.high
+    for value in values:
+        if not low <= value <= high:
+            return False
+    return True
+
+
+def checked_in_order(topic, msg, names, ranges, required=('position',)):
+    """{field: values in ``names`` order, or None for an empty optional field} of a
+    JointStateData: checked_joint_state, whose reasons it raises, with a quick path for
+    the usual message, one that lists ``names`` in that order with every value within
+    its (finite) bound."""
+    if msg.name == tuple(names):
+        out = {}
+        for field, bound in ranges.items():
+            values = getattr(msg, field)
+            if not values and field not in required:
+                out[field] = None
+            elif len(values) == len(names) and within(values, bound):
+                out[field] = values
+            else:
+                break
+        else:
+            return out
+    got = checked_joint_state(topic, msg, names, ranges, required)
+    return {field: tuple(got[field][n] for n in names) if field in got else None
+            for field in ranges}
+
+
 def checked_array(topic, values, labels, bound):
     """The values of a Float64MultiArray with one entry per label, each within ``bound``;
     ValueError naming the field (``topic.data``) otherwise."""
