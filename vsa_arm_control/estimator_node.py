@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from .estimator import ESTIMATOR_SCHEMA, INPUT_RANGES, Estimator
 from .diagnostics import steady_clock
 from .graph_watch import WriterWatch
-from .inputs import Rejections, checked_array, checked_in_order, within
+from .inputs import Rejections, checked_array, checked_in_order
 from .model import JOINTS, MOTORS, arm_params_from
 from .plant_clock import UPDATE, PlantClock
 from .ros_common import PolledInputs, float_array, latest_value_qos, on_demand_publisher, \
@@ -136,10 +136,8 @@ class EstimatorNode(PolledInputs, Node):
 
     def _on_tensions(self, raw):
         try:
-            values = read_float_array(raw)
-            bound = INPUT_RANGES['spring_tension']['data']
-            self.core.tensions = values if len(values) == len(MOTORS) and \
-                within(values, bound) else checked_array('spring_tension', values, MOTORS, bound)
+            self.core.tensions = checked_array('spring_tension', read_float_array(raw), MOTORS,
+                                               INPUT_RANGES['spring_tension']['data'])
         except ValueError as err:
             self._refuse('spring_tension', err)
 

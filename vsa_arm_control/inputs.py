@@ -99,9 +99,11 @@ def checked_joint_state(topic, msg, names, ranges, required=('position',), subse
 
 
 def within(values, bound) -> bool:
-    """Every value within ``bound`` (a NaN is not; with finite bounds neither is an inf)."""
+    """Every value passes ``bound`` (Bound.problem would refuse none of them)."""
     low, high = bound.low, bound.high
-    for value in values:
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return all(math.isfinite(v) and low <= v <= high for v in values)
+    for value in values:              # a NaN or an inf fails the comparison
         if not low <= value <= high:
             return False
     return True
@@ -111,7 +113,7 @@ def checked_in_order(topic, msg, names, ranges, required=('position',)):
     """{field: values in ``names`` order, or None for an empty optional field} of a
     JointStateData: checked_joint_state, whose reasons it raises, with a quick path for
     the usual message, one that lists ``names`` in that order with every value within
-    its (finite) bound."""
+    its bound."""
     if msg.name == tuple(names):
         out = {}
         for field, bound in ranges.items():
@@ -133,6 +135,8 @@ def checked_array(topic, values, labels, bound):
     """The values of a Float64MultiArray with one entry per label, each within ``bound``;
     ValueError naming the field (``topic.data``) otherwise."""
     values = list(values)
+    if len(values) == len(labels) and within(values, bound):
+        return values
     if len(values) != len(labels):
         raise ValueError(f'{topic}.data: {len(values)} values, expected {len(labels)} '
                          f'({", ".join(labels)})')
