@@ -31,6 +31,7 @@ Every controlword comes from cia402.command_towards: a legal step or a hold.
 import math
 
 from vsa_arm_control.model import MOTORS
+from vsa_arm_control.health import Input
 from vsa_arm_control.rates import INPUT_LATE_S
 from . import cia402 as ds
 from .cia402 import Goal, State
@@ -288,7 +289,7 @@ class BridgeCore:
             d.late = late
             sender = 'decoupler' if topic == 'motor_setpoint' else f'{d.motor}_pid'
             self._event('warn' if late else 'info',
-                        f'{d.motor}: {topic} late: {age:.3f} s old ({sender} not answering)'
+                        Input(f'{d.motor}: {topic}', source=sender).late_text(age)
                         if late else f'{d.motor}: {topic} on time again')
         if hold != d.holding:
             d.holding = hold
