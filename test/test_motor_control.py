@@ -4,7 +4,8 @@ Zero torque before the first setpoint; dt from the state stamps; a repeated
 stamp is answered with the same torque and no new sample; a stale setpoint is
 held without its velocity; a stale state makes the watchdog report once and
 the next state restart dt and the derivative with the integral kept; a
-decreasing stamp keeps the last torque and says why.
+decreasing stamp keeps the last torque and says why; state_fresh judges the
+last state's receipt against the timeout or a given age.
 """
 
 import pytest
@@ -60,6 +61,14 @@ def test_a_stale_state_is_reported_once_and_restarts_dt_keeping_the_integral():
     got = c.on_state(100 * MS, 100 * MS, 0.0, 0.0)        # dt nominal, not 97 ms
     assert got.torque == pytest.approx(mirror.update(0.01, 0.0, 1e-3, 0.0, 0.0))
     assert c.input_ages(100 * MS) == (0.0, pytest.approx(0.1))
+
+
+def test_state_fresh_against_the_timeout_or_a_given_age():
+    c = MotorController(state_timeout=0.01)
+    assert not c.state_fresh(0)                           # no state yet
+    c.on_state(1 * MS, 1 * MS, 0.0)
+    assert c.state_fresh(11 * MS) and not c.state_fresh(12 * MS)
+    assert c.state_fresh(3 * MS, 2 * MS) and not c.state_fresh(4 * MS, 2 * MS)
 
 
 def test_decreasing_stamps_keep_the_last_torque_and_say_why():

@@ -5,7 +5,8 @@ runs it once per waiting message, oldest first, and returns how many (0 when
 nothing waits); the subscription stays on the node (the graph sees it, and
 destroy_subscription / destroy_node remove it); ordinary subscriptions of the
 same node are still dispatched; a latest_value_qos subscriber matches both a
-reliable and a best-effort publisher; depth 1 keeps only the newest sample.
+reliable and a best-effort publisher; depth 1 keeps only the newest sample; a
+poll takes at most the history's depth, even when more arrive meanwhile.
 """
 
 from rclpy.node import Node
@@ -116,3 +117,27 @@ def test_depth_one_keeps_only_the_newest_sample():
         publish_and_wait_for_delivery(ros, probe, pub, [1.0, 2.0, 3.0], echo)
         assert reader.take_polled(reader.polled) == 1
         assert reader.polled_data == [[3.0]]
+
+
+def test_a_poll_takes_at_most_the_depth_even_when_more_arrive_meanwhile():
+    """A depth-1 input costs one take per poll: a sample that arrives while its
+    callback runs waits for the next poll (an unbounded loop would take it too)."""
+    with RosHarness() as ros:
+        reader = ros.add(Reader, depth=1)
+        probe = ros.probe(namespace='/polled')
+        pub = probe.publisher('polled', Float64MultiArray)
+        echo = probe.listen('polled', Float64MultiArray)
+        ros.wait_for_subscribers(pub, count=2)
+        publish_and_wait_for_delivery(ros, probe, pub, [1.0], echo)
+        arrived = []
+
+        def on_sample(msg):        # each sample taken brings the next one in (three at most)
+            reader.polled_data.append(list(msg.data))
+            if len(arrived) < 3:
+                publish_and_wait_for_delivery(ros, probe, pub, [msg.data[0] + 1.0], echo)
+                arrived.append(msg.data[0] + 1.0)
+        reader.polled.callback = on_sample
+        assert reader.take_polled(reader.polled) == 1
+        assert reader.polled_data == [[1.0]] and arrived == [2.0]
+        assert reader.take_polled(reader.polled) == 1
+        assert reader.polled_data == [[1.0], [2.0]]

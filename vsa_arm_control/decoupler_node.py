@@ -91,6 +91,7 @@ class DecouplerNode(PolledInputs, Node):
 
     def __init__(self, node_name='decoupler', *, context=None, **kwargs):
         super().__init__(node_name, context=context, **kwargs)
+        self._clock = self.get_clock()
         self.joints = list(self.declare_parameter('joints', ['shoulder', 'elbow']).value)
         self.undeclare_parameter('joints')
         self.schema = node_schema(self.joints,
@@ -108,6 +109,7 @@ class DecouplerNode(PolledInputs, Node):
         # the newest accepted states: q, q_dot, tau_E and stamp of joint_states, theta
         self.q = self.dq = self.tau_e = self._stamp_ns = self.theta = None
         self._last_output = None         # the last motor_setpoint (bytes)
+        self._update_t = None            # the running update's time [s], while it takes
         self._last_setpoint_update = None
         self.rejections = Rejections(THROTTLE_S)
         self._warnings = Throttle(THROTTLE_S)       # one per kind of warning
@@ -145,7 +147,7 @@ class DecouplerNode(PolledInputs, Node):
     # --- inputs -------------------------------------------------------------
 
     def _now_ns(self):
-        return self.plant_clock.now_ns if self.plant_clock else clock_ns(self.get_clock())
+        return self.plant_clock.now_ns if self.plant_clock else clock_ns(self._clock)
 
     def _now(self):
         return self._now_ns() * 1e-9
@@ -198,7 +200,7 @@ class DecouplerNode(PolledInputs, Node):
             self._refuse('joint_states', err)
             return
         due = self.plant_clock.tick(self._stamp_ns) if self.plant_clock else WAIT
-        self.health.received('joint_states')
+        self.health.received('joint_states', self._update_t)
         if due == UPDATE:
             self._update()
         elif due == REPEAT and self._last_output is not None:
@@ -218,18 +220,22 @@ class DecouplerNode(PolledInputs, Node):
     # --- the work -----------------------------------------------------------
 
     def _update(self):
-        if self.plant_clock is None:
+        if self.plant_clock is None:     # one time for the update, its input and its output
+            now_ns = self._now_ns()
+            self._update_t = now_ns * 1e-9
             self.take_polled(self._joint_states_sub)
-        self.health.cycle()
+            self._update_t = None
+        else:                            # the plant's time: the newest joint_states' stamp
+            now_ns = self._now_ns()
+        self.health.cycle(now_ns * 1e-9)
         if not self.core.started:
             if self.plant_clock is None:
                 self.take_polled(self._motor_states_sub)
             if self.q is None or self.theta is None:
                 return          # nothing to hold yet: publish nothing rather than a guess
-            self.core.start(self._now(), self.q, self.theta)
+            self.core.start(now_ns * 1e-9, self.q, self.theta)
             self.destroy_subscription(self._motor_states_sub)   # needed no more
             self.get_logger().info(f'holding measured q = {[round(v, 4) for v in self.q]} rad')
-        now_ns = self._now_ns()         # the update's time and its output's stamp
         targets, status, timed_out = self.core.update(
             now_ns * 1e-9, self.q, self.dq, self.tau_e,
             self._stamp_ns * 1e-9 if self._stamp_ns else None)

@@ -67,8 +67,10 @@ class MotorController:
         self._setpoint_ns = now_ns
         self._holding = False
 
-    def state_fresh(self, now_ns) -> bool:
-        return self._state_ns is not None and now_ns - self._state_ns <= self.state_timeout_ns
+    def state_fresh(self, now_ns, within_ns=None) -> bool:
+        """A state received no longer than ``within_ns`` (default: state_timeout) ago."""
+        limit = self.state_timeout_ns if within_ns is None else within_ns
+        return self._state_ns is not None and now_ns - self._state_ns <= limit
 
     def input_ages(self, now_ns):
         """(state age, setpoint age) [s], None for an input never received."""

@@ -118,6 +118,7 @@ class MotorPidNode(PolledInputs, Node):
             if self._watchdog is not None:
                 self.destroy_timer(self._watchdog)
             period = min(values['motor_state_timeout'] / 4.0, WATCHDOG_MAX_PERIOD_S)
+            self._watchdog_period_ns = period * 1e9
             self._watchdog = self.create_timer(period, self._on_watchdog)
 
     def _now_ns(self):
@@ -182,6 +183,9 @@ class MotorPidNode(PolledInputs, Node):
 
     def _on_watchdog(self):
         now_ns = self._now_ns()
+        if self.plant_clock is None and self.control.state_fresh(now_ns,
+                                                                 self._watchdog_period_ns):
+            return          # states flow: each one already did all of this
         if self.plant_clock is None or self.plant_clock.now_ns:   # plant time: once it has one
             self._take_setpoint(now_ns)
         self.control.on_watchdog(now_ns)

@@ -4,6 +4,7 @@ Only conversion and wiring lives here; the physics and control are in the pure
 modules (model, decoupler, pid, vsa_arm_sim.plant).
 """
 
+import gc
 import math
 import os
 import signal
@@ -11,7 +12,7 @@ import signal
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, \
@@ -52,7 +53,10 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
 
     Each factory is called as ``factory(context=...)`` (a Node subclass works).
     The signal handlers only raise a flag that the spin loop checks between
-    callbacks, so no callback is cut short by a shut-down context.
+    callbacks, so no callback is cut short by a shut-down context. Once the
+    nodes are built, what exists is frozen out of the garbage collector
+    (``gc.freeze``): the loop's collections then scan only the loop's own young
+    objects, not the tens of thousands that rclpy and the nodes keep for life.
     """
     stop = []
 
@@ -78,6 +82,8 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         executor = make_executor(context, executor_kind)
         for node in nodes:
             executor.add_node(node)
+        gc.collect()
+        gc.freeze()
         # A bounded spin_once loop, not executor.spin(): this rclpy's
         # EventsExecutor.spin() runs no callbacks in a console-script process and
         # ignores signals, while spin_once() runs at full rate.
@@ -169,6 +175,7 @@ class PolledInputs:
 
     def __init__(self, *args, **kwargs):
         self._polled = set()
+        self._polled_depth = {}      # subscription -> its keep-last depth (None: keep all)
         super().__init__(*args, **kwargs)
 
     @property
@@ -188,28 +195,37 @@ class PolledInputs:
         """
         subscription = self.create_subscription(msg_type, topic, callback, qos, raw=raw)
         self._polled.add(subscription)
+        qos = subscription.qos_profile
+        self._polled_depth[subscription] = \
+            qos.depth if qos.history == HistoryPolicy.KEEP_LAST and qos.depth > 0 else None
         return subscription
 
     def destroy_subscription(self, subscription):
         destroyed = super().destroy_subscription(subscription)
         self._polled.discard(subscription)
+        self._polled_depth.pop(subscription, None)
         return destroyed
 
     def take_polled(self, subscription) -> int:
         """Run the callback on each message waiting, oldest first; return how many.
 
-        An exception in the callback propagates to the caller (the work that
-        wanted the input), as it would from the executor.
+        A keep-last history of depth N holds at most N: after N the take
+        stops without asking again (a depth-1 input costs one take, not a
+        second one that finds nothing). An exception in the callback
+        propagates to the caller (the work that wanted the input), as it
+        would from the executor.
         """
         handle = subscription.handle
+        most = self._polled_depth.get(subscription)
         count = 0
-        while True:
+        while count != most:
             with handle:
                 taken = handle.take_message(subscription.msg_type, subscription.raw)
             if taken is None:
                 return count
             subscription.callback(taken[0])
             count += 1
+        return count
 
 
 # --- publishers ----------------------------------------------------------------
