@@ -8,14 +8,16 @@ unknown names, setpoints beyond the joint limits (1e9 rad included) and absurd
 velocities are refused and the node keeps publishing; a setpoint moves the
 reference within the trajectory limits; the setpoint timeout holds; the
 installed params file loads through rcl; /diagnostics names stale
-joint_states (ERROR) with the rate against update_rate, and reports the
-recovery; on the plant's time (time_source joint_states) it updates once per
-period of joint_states stamps, stamps its output with them, and answers a
-repeated stamp with its last output; joint_sample's quick read of a plain
-joint_states agrees with the full input check on every kind of message.
+joint_states (ERROR) with the rate against update_rate and the node's
+process id, and reports the recovery; on the plant's time (time_source
+joint_states) it updates once per period of joint_states stamps, stamps its
+output with them, and answers a repeated stamp with its last output;
+joint_sample's quick read of a plain joint_states agrees with the full input
+check on every kind of message.
 """
 
 import math
+import os
 import time
 
 import numpy as np
@@ -279,6 +281,7 @@ def test_diagnostics_report_the_rate_and_name_stale_joint_states(ros):
     assert float(values['rate_nominal_hz']) == LOOP_RATE_HZ
     assert values['stale_inputs'] == 'joint_states'
     assert float(values['joint_states_age_s']) > 0.05
+    assert values['pid'] == str(os.getpid())        # the launcher tells processes apart
     # states flowing again: back to OK, reported at once (not only once a second)
     timer = bench.probe.create_timer(0.005, bench.publish_state)
     assert ros.spin_until(lambda: statuses(bench.probe, NODE)[-1].level == DiagnosticStatus.OK,

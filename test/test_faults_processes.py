@@ -19,8 +19,13 @@ For each process and each fault:
 After every fault the arm comes back within 0.01 rad of the pose it held by
 itself, with no new setpoint; after a restart of control the setpoint went
 with the old decoupler (the new one holds the arm where it finds it), so POSE
-and the stiffness are sent again and must be reached. The second suite on one domain: test_launch.py (a second
-launcher refuses naming the first).
+and the stiffness are sent again and must be reached. The launcher restarted
+exactly one process for a SIGTERM or SIGKILL and none for a SIGSTOP (a
+restarted process is not judged stalled by its predecessor's silence:
+test_supervise_policy.py). A failing case prints the launcher's log of the
+case (its lines, every node's log, the test's own timestamped notes). The
+second suite on one domain: test_launch.py (a second launcher refuses naming
+the first).
 """
 
 import contextlib
@@ -78,13 +83,19 @@ def node_pids(launcher):
 
 
 class Launched:
-    def __init__(self, proc, arm, log):
-        self.proc, self.arm, self.log = proc, arm, log
+    def __init__(self, proc, arm, log_path):
+        self.proc, self.arm, self.log_path = proc, arm, log_path
         self.diagnostics = arm.stream('/diagnostics', DiagnosticArray, keep=5000)
 
     def log_text(self):
-        self.log.seek(0)
-        return self.log.read()
+        """The launcher's stderr (its lines and its processes' logs) so far."""
+        return self.log_path.read_text(errors='replace')
+
+    def note(self, text):
+        """A line of the test's own in the log (wall time, as the nodes' lines), so a
+        failure shows what the test did between the suite's lines."""
+        with self.log_path.open('a') as log:      # appended: never over a node's line
+            log.write(f'[test] [{time.time():.9f}] {text}\n')
 
     def stale(self, reader, key='stale_inputs'):
         """The stale_inputs (or ``key``) the newest report of ``reader`` names ('' if none)."""
@@ -108,14 +119,39 @@ class Launched:
             try:
                 results = self.arm.set_stiffness(dict(zip(POSE, STIFFNESS)), timeout=5.0)
                 break
-            except ArmError:
+            except ArmError as err:
+                self.note(f'set_stiffness attempt {attempt + 1}: {err}')
                 if attempt == 4:
                     raise
-        assert all(r.successful for r in results)
+        assert all(r.successful for r in results), [r.reason for r in results]
+        self.note(f'stiffness {STIFFNESS} set; pids {self.pids()}')
         self.arm.send_setpoint(**POSE)
+        self.note(f'setpoint {POSE} acknowledged')
         assert self.arm.wait_until_at(POSE, tol=0.005, stiffness=STIFFNESS, timeout=WAIT), \
-            self.arm.positions()
+            self.state()
         return self.arm.positions()
+
+    def state(self):
+        """What a failure shows of the arm: q, K and the decoupler's status."""
+        return (f'q {self.arm.positions()}, K {self.arm.stiffness()}, decoupler/status '
+                f'{self.arm.decoupler_status()}')
+
+    def restarts(self, since=0):
+        """How many restarts the launcher logged from log offset ``since``."""
+        return sum(line.startswith('[vsa_arm_launch] ') and '; restart ' in line
+                   for line in self.log_text()[since:].splitlines())
+
+    @contextlib.contextmanager
+    def log_shown_on_failure(self):
+        """On a failure inside, print the log from here on (the launcher's lines, every
+        node's warnings and the test's notes; pytest shows it with the failure)."""
+        since = len(self.log_text())
+        try:
+            yield
+        except BaseException:
+            print(f'\n--- the launcher\'s log during the test ---\n{self.log_text()[since:]}'
+                  '--- end of the log ---')
+            raise
 
     def back_at(self, pose, tol=POSE_TOL, hold=0.5):
         """Spin until fresh joint_states (newer than 0.1 s: a dead plant's last message
@@ -143,14 +179,17 @@ def launched():
     with contextlib.ExitStack() as stack:
         domain_id = stack.enter_context(reserved_domain())
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-        log = stack.enter_context(tempfile.TemporaryFile('w+'))
-        proc = subprocess.Popen(
-            [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet',
-             '--on-exit', 'restart', '--max-restarts', '20', '--discovery-wait', '0'],
-            env=env, stdout=subprocess.DEVNULL, stderr=log, text=True)
+        log_path = Path(stack.enter_context(tempfile.TemporaryDirectory())) / 'launch.log'
+        # Opened for appending: the launcher and its processes share the file, and the
+        # test's reads and notes never move their write position.
+        with log_path.open('ab') as log:
+            proc = subprocess.Popen(
+                [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet',
+                 '--on-exit', 'restart', '--max-restarts', '20', '--discovery-wait', '0'],
+                env=env, stdout=subprocess.DEVNULL, stderr=log)
         try:
             arm = stack.enter_context(ArmClient(domain_id=domain_id, timeout=WAIT))
-            suite_ = Launched(proc, arm, log)
+            suite_ = Launched(proc, arm, log_path)
             assert arm.spin_until(suite_.up, WAIT), arm.node_names()
             yield suite_
         finally:
@@ -170,12 +209,18 @@ CASES = [(v, f) for v in VICTIMS for f in FAULTS]
 @pytest.mark.parametrize('victim, fault', CASES)
 def test_a_signal_to_a_process_is_named_survived_and_the_pose_comes_back(launched, victim,
                                                                          fault):
+    with launched.log_shown_on_failure():
+        signal_and_recover(launched, victim, fault)
+
+
+def signal_and_recover(launched, victim, fault):
     arm = launched.arm
     assert arm.spin_until(launched.up, WAIT)
     held = launched.at_pose()
     before = launched.pids()
-    log_before = len(launched.log_text())
     pid = before[GROUPS[victim][0]]
+    launched.note(f'{fault} to {victim} (pid {pid}); pids {before}')
+    log_before = len(launched.log_text())
     os.kill(pid, getattr(signal, fault))
     sent, note = time.monotonic(), ''
     if fault == 'SIGSTOP':
@@ -191,12 +236,13 @@ def test_a_signal_to_a_process_is_named_survived_and_the_pose_comes_back(launche
             assert launched.pids() == before, 'a process died or restarted'
         finally:
             os.kill(pid, signal.SIGCONT)
+            launched.note(f'SIGCONT to {victim} (pid {pid})')
         assert arm.spin_until(lambda: name not in launched.stale(reader).split(','), WAIT), \
             launched.stale(reader)
     else:
         wanted = f'{launcher_name(victim)} {ENDED_AS[fault]}; restart'
         assert arm.spin_until(lambda: wanted in launched.log_text()[log_before:], WAIT), \
-            launched.log_text()[log_before:]
+            f'the launcher did not log {wanted!r}'
         note = f'named by the launcher {time.monotonic() - sent:.3f} s after; '
         mine = set(GROUPS[victim])
         assert arm.spin_until(lambda: launched.up() and
@@ -205,13 +251,15 @@ def test_a_signal_to_a_process_is_named_survived_and_the_pose_comes_back(launche
         assert {n: p for n, p in after.items() if n not in mine} == \
             {n: p for n, p in before.items() if n not in mine}, 'another process died'
         arm.wait_until_ready(WAIT)
+        launched.note(f'{victim} restarted and ready; pids {after}')
     assert launched.proc.poll() is None
     if victim == 'control' and fault != 'SIGSTOP':
         # the setpoint went with the decoupler: the new one holds where it found the arm
         # (which fell while no PID ran); the suite follows a setpoint sent again
         held = launched.at_pose()
-    assert launched.back_at(held), \
-        (held, arm.positions(), launched.log_text()[log_before:][-3000:])
+    assert launched.back_at(held), f'held {held}; {launched.state()}'
+    assert launched.restarts(log_before) == (0 if fault == 'SIGSTOP' else 1), \
+        'the launcher restarted more than the signalled process (its log above)'
     print(f'\n{victim} {fault}: {note}back within {POSE_TOL} rad '
           f'{time.monotonic() - sent:.2f} s after the signal')
 

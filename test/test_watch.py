@@ -7,7 +7,10 @@ at most once per warn period; a real-time factor below 0.99 is warned about;
 a node silent for silence_timeout is stalled once, again only after it spoke
 and fell silent anew; one naming a stale input for stale_timeout is
 stalled once per run of staleness; a node that never reported is never
-judged; forget() starts a node afresh; an input a node names late is a
+judged; forget() starts a node afresh, and so does started(names, pid),
+after which a report naming another process (``pid``: the predecessor's,
+delivered late) is dropped while one of that process, or one naming no
+process, counts; an input a node names late is a
 warning line at once (not throttled), once per run of lateness.
 """
 
@@ -93,3 +96,17 @@ def test_silence_and_persistent_staleness_stall_once():
     assert w.stalled(19.0) == [('shoulder_m1_pid', 'stale again (for 6.0 s)')]
     w.forget('shoulder_m1_pid')
     assert 'shoulder_m1_pid' not in w.nodes and w.stalled(30.0) == []
+
+
+def test_after_a_restart_only_the_new_process_reports_count():
+    w = SuiteWatch(['joint_sim'], silence_timeout=3.0, stale_timeout=6.0)
+    w.update(0.0, 'decoupler', 0, 'running', {'pid': '100'})
+    w.started(['decoupler', 'shoulder_m1_pid'], 200)
+    assert w.nodes == {}
+    w.update(0.5, 'decoupler', 0, 'running', {'pid': '100'})   # the old process's, late
+    assert 'decoupler' not in w.nodes and w.stalled(10.0) == []
+    w.update(5.0, 'decoupler', 0, 'running', {'pid': '200'})
+    w.update(5.0, 'shoulder_m1_pid', 0, 'running', {})         # names no process: counts
+    assert w.stalled(7.9) == []
+    assert w.stalled(8.0) == [('decoupler', 'no /diagnostics for 3.0 s'),
+                              ('shoulder_m1_pid', 'no /diagnostics for 3.0 s')]

@@ -83,7 +83,7 @@ from . import launch_hardware as hardware
 from .monitor import DiagnosticsListener, loop_text
 from .suite import LAUNCHER_NODE, LAYOUTS, build_in_process, lockstep, plant_nodes, \
     process_groups, suite
-from .supervise import InProcessSuite, ProcessSuite, report, set_realtime
+from .supervise import InProcessSuite, ProcessSuite, apply_policy, report, set_realtime
 from .watch import SuiteWatch
 
 CONFLICT_WAIT = 1.0      # s of discovery in which a running suite must show up
@@ -298,10 +298,9 @@ def main(argv=None):
                        args.stall_timeout, 2 * args.stall_timeout)
 
     def supervise():
-        failed = running.poll() if running is not None else None
-        for name, detail in watch.stalled(time.monotonic()) if running is not None else ():
-            failed = failed or running.stalled(name, detail)
-            watch.forget(name)
+        if running is None:
+            return
+        failed = apply_policy(running, watch, time.monotonic())
         if failed is not None:
             raise SuiteFailed(failed)
     try:
@@ -322,7 +321,7 @@ def main(argv=None):
         else:                                 # processes import, held until the check passes
             running = ProcessSuite(process_groups(layout, specs), namespace, params_files,
                                    args.on_exit, args.max_restarts, args.stop_timeout,
-                                   args.realtime)
+                                   args.realtime, on_start=watch.started)
             running.start(hold=True)
         left = args.discovery_wait - (time.monotonic() - discovery_started)
         seen = running_suite_nodes(client, max(left, 0.0), specs)

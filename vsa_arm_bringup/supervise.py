@@ -9,7 +9,13 @@ bridge leaves the PIDs blind); ``restart`` restarts it up to
 that lives but has stalled gets the same policy through ``stalled(name,
 detail)``, which the launcher calls when the node's /diagnostics go silent
 or name a stale input for too long (vsa_arm_bringup.watch); in a process of
-several nodes the whole process restarts.
+several nodes the whole process restarts, once however many of its nodes
+stalled together (``apply_policy``: a hung process silences them all). A
+(re)started process's nodes are judged afresh (``on_start`` tells the
+watch, SuiteWatch.started): the reports of the process before it, even
+those delivered after the restart, say nothing about the new one, which
+needs seconds to import, start ROS and be discovered before its first
+report arrives.
 
 Order: processes start in the groups' order with the plant last (no PID sees
 a state before every controller runs). They stop together: every process
@@ -32,6 +38,7 @@ import sys
 import time
 
 from .suite import DRIVE_NODES, group_command, overrides_file
+from .watch import node_of
 
 
 def report(message):
@@ -91,7 +98,7 @@ class ProcessSuite:
     ``params_files``: one path or a list (later ones win)."""
 
     def __init__(self, groups, namespace, params_files, on_exit='stop', max_restarts=3,
-                 stop_timeout=5.0, realtime_priority=None):
+                 stop_timeout=5.0, realtime_priority=None, on_start=None):
         self.groups = {name: list(specs) for name, specs in groups.items()}
         self.process_of = {s.name: name for name, specs in self.groups.items() for s in specs}
         self.namespace = namespace
@@ -103,6 +110,7 @@ class ProcessSuite:
         self.max_restarts = max_restarts
         self.stop_timeout = stop_timeout
         self.realtime_priority = realtime_priority
+        self.on_start = on_start       # on_start(node names, pid) as a process (re)starts
         self.procs = {}
         self.restarts = {name: 0 for name in self.groups}
         self._realtime_refused = False
@@ -115,9 +123,9 @@ class ProcessSuite:
         """Start the process ``name`` (default: all, in order). ``hold``: they import, then
         wait for ``release()`` before starting ROS."""
         for group in ([name] if name else self.groups):
-            self.procs[group] = proc = subprocess.Popen(
-                group_command(self.groups[group], self.namespace, self.params_files, hold=True),
-                stdin=subprocess.PIPE, preexec_fn=_die_with_parent)
+            self.procs[group] = proc = self._spawn(group)
+            if self.on_start is not None:
+                self.on_start([s.name for s in self.groups[group]], proc.pid)
             if self.realtime_priority is not None:
                 refused = set_realtime(proc.pid, self.realtime_priority)
                 if refused and not self._realtime_refused:
@@ -126,6 +134,11 @@ class ProcessSuite:
                            f'the normal scheduler')
             if not hold:
                 self.release(group)
+
+    def _spawn(self, group):
+        return subprocess.Popen(
+            group_command(self.groups[group], self.namespace, self.params_files, hold=True),
+            stdin=subprocess.PIPE, preexec_fn=_die_with_parent)
 
     def release(self, name=None, cancel=False):
         """Let held processes start ROS (in order), or with ``cancel`` exit without it."""
@@ -148,10 +161,19 @@ class ProcessSuite:
                 return self.failed(name, describe_exit(code))
         return None
 
+    def process_for(self, name):
+        """The process that runs node ``name`` (a status '<node>: <part>', e.g. a drive of
+        the bridge, is its node's), or None for a node this suite does not run."""
+        return self.process_of.get(node_of(name))
+
     def stalled(self, name, detail):
         """Node ``name`` lives but does not work (the /diagnostics hook); the death policy
-        applies to its process."""
-        return self.failed(self.process_of.get(name, name), f'stalled: {detail}', node=name)
+        applies to its process (a node of no process of this suite is only named)."""
+        process = self.process_for(name)
+        if process is None:
+            report(f'{name} stalled: {detail}; not started by this launcher: left alone')
+            return None
+        return self.failed(process, f'stalled: {detail}', node=name)
 
     def failed(self, name, what, node=None):
         """Report process ``name`` and restart it or return the suite's exit code (1)."""
@@ -192,6 +214,9 @@ class InProcessSuite:
     def __init__(self, nodes):
         self.nodes = nodes
 
+    def process_for(self, name):
+        return name
+
     def poll(self):
         return None
 
@@ -201,3 +226,20 @@ class InProcessSuite:
 
     def stop(self):
         pass
+
+
+def apply_policy(running, watch, now):
+    """One check of the suite (a ProcessSuite or InProcessSuite) and its SuiteWatch at
+    ``now`` [s, the watch's clock]: the death policy for every process that exited, then
+    for every process with a stalled node, once per process; the suite's exit code once it
+    must stop, else None."""
+    failed = running.poll()
+    judged = set()
+    for name, detail in watch.stalled(now):
+        process = running.process_for(name)
+        if failed is not None or (process is not None and process in judged):
+            continue
+        judged.add(process)
+        failed = running.stalled(name, detail)
+        watch.forget(name)
+    return failed

@@ -19,6 +19,11 @@ node and decides:
   ``stale_timeout`` s. The stale timeout is the longer one, so a hung plant
   is named before the controllers it starves. A node that never reported is
   not judged (its process is alive, or the exit policy would have spoken).
+  A node whose process the launcher (re)started (``started``) is judged
+  afresh, from the first report of that process on: a report naming another
+  process (its ``pid`` value) is the predecessor's, delivered late, and is
+  dropped. A status named '<node>: <part>' (a drive of the bridge) is its
+  node's in this.
 
 Times are arguments [s, one monotonic clock].
 """
@@ -31,6 +36,11 @@ JUDGED_CYCLES = 500              # ... judged once it has run this many since th
 FULL_WINDOW = 0.5                # s: a report over a shorter window (a level change) is not
                                  #   the loop's rate
 SLOWER_THAN_REAL_TIME = 0.99     # real-time factor below this: "behind real time"
+
+
+def node_of(name):
+    """The node a status name belongs to: '<node>' or '<node>: <part>' (e.g. a drive)."""
+    return name.split(': ', 1)[0]
 
 
 def _float(values, key):
@@ -66,9 +76,13 @@ class SuiteWatch:
         self._slow = None                        # lowest real-time factor since the last one
         self._next_warning = 0.0
         self._late_lines = []                    # late inputs named since the last warnings()
+        self._pids = {}                          # name -> pid of the process it runs in now
 
     def update(self, now, name, level, message, values):
         """A report of node ``name`` (its values as {key: text})."""
+        pid = self._pids.get(node_of(name))
+        if pid is not None and values.get('pid', pid) != pid:
+            return                               # from the process before the restart
         node = self.nodes.get(name)
         if node is None:
             node = self.nodes[name] = NodeState(now)
@@ -95,10 +109,19 @@ class SuiteWatch:
             if rtf is not None and rtf < SLOWER_THAN_REAL_TIME:
                 self._slow = rtf if self._slow is None else min(self._slow, rtf)
 
-    def forget(self, name):
-        """Node ``name`` restarted: judge it afresh."""
-        self.nodes.pop(name, None)
-        self._missed.pop(name, None)
+    def forget(self, *names):
+        """These nodes restarted: judge them afresh (from their next report)."""
+        for name in names:
+            self.nodes.pop(name, None)
+            self._missed.pop(name, None)
+
+    def started(self, names, pid):
+        """These nodes now run in process ``pid``: forget them (and their parts' statuses,
+        '<node>: <part>'), and take their reports from that process only."""
+        names = set(names)
+        self.forget(*(n for n in list(self.nodes) if node_of(n) in names))
+        for name in names:
+            self._pids[name] = str(pid)
 
     def loop(self):
         """(achieved Hz, nominal Hz or None, real-time factor) of the plant, or None."""

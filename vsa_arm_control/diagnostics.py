@@ -21,6 +21,10 @@ DiagnosticStatus named by the node's fully qualified name:
   input awaited, missed cycles) only go to /diagnostics: the launcher's
   status line warns about them, throttled.
 
+Every report also carries ``pid``, the id of the node's process: the launcher
+tells a restarted process's reports from its predecessor's, which may still
+be on their way (vsa_arm_bringup.watch).
+
 ``extra(new_window)`` adds node-specific (key, value) pairs to each report
 (joint_sim: the real-time factor over the window, simulated time);
 ``new_window`` is True for the periodic report, which closes the window.
@@ -29,6 +33,7 @@ the plant's stamps). ``input_clock()`` is the inputs'
 time [s] when it is not the node clock.
 """
 
+import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -69,6 +74,7 @@ class NodeHealth:
         self._late_log = Throttle(LATE_LOG_PERIOD_S)
         self._late_logged = set()            # late inputs whose warning was logged
         self._next_check = 0.0               # time.monotonic()
+        self._pid = KeyValue(key='pid', value=str(os.getpid()))
         self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.timer = node.create_timer(period, self.publish, clock=steady_clock())
 
@@ -113,7 +119,8 @@ class NodeHealth:
         msg.header.stamp = self.clock.now().to_msg()
         msg.status = [DiagnosticStatus(
             level=bytes([report.level]), name=self.name, message=report.message,
-            hardware_id='', values=[KeyValue(key=k, value=v) for k, v in report.values])]
+            hardware_id='',
+            values=[*(KeyValue(key=k, value=v) for k, v in report.values), self._pid])]
         self.publisher.publish(msg)
 
     def _log_change(self, report):

@@ -19,6 +19,7 @@ in ``rejections`` with a throttled warning naming the topic and field; a graph c
 about an unexpected writer of the command topic.
 """
 
+import os
 import queue
 import threading
 import time
@@ -239,11 +240,15 @@ class BridgeReports:
 
 
 def diagnostic_array(rows, stamp) -> DiagnosticArray:
-    """diagnostics.entries rows as a DiagnosticArray."""
+    """diagnostics.entries rows as a DiagnosticArray; each status also names this
+    process (``pid``, as every node's report: the launcher tells a restarted bridge's
+    reports from its predecessor's)."""
     msg = DiagnosticArray()
     msg.header.stamp = stamp
+    pid = KeyValue(key='pid', value=str(os.getpid()))
     msg.status = [DiagnosticStatus(level=bytes([level]), name=name, message=text,
-                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
+                                   values=[*(KeyValue(key=k, value=v)
+                                             for k, v in values.items()), pid])
                   for name, level, text, values in rows]
     return msg
 
