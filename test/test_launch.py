@@ -14,7 +14,9 @@ Pins:
   plant (joint_sim);
 - a process that dies is named with its signal and its nodes, and the suite
   stops with exit 1;
-- the stall hook applies the same policy (restart, or stop with exit 1).
+- the stall hook applies the same policy (restart, or stop with exit 1);
+- the launcher's SIGINT/SIGTERM handler raises Stop at once until callbacks
+  run, then only at its check between spins; a second signal at once.
 The launched suite is shared by the tests of this module; the last one kills
 a node of it.
 """
@@ -31,7 +33,7 @@ import pytest
 
 from vsa_arm_bringup.client import ArmClient
 from vsa_arm_bringup.suite import NodeSpec, process_groups, suite
-from vsa_arm_bringup.supervise import ProcessSuite
+from vsa_arm_bringup.supervise import ProcessSuite, Stop, StopSignals
 from vsa_arm_bringup.testing import reserved_domain
 from vsa_arm_control.config import find_params_file
 from vsa_arm_control.decoupler_node import DecouplerNode
@@ -166,6 +168,19 @@ def test_a_launcher_next_to_nodes_of_a_suite_names_them(ros):
     assert f'{len(suite())} nodes in' not in err    # it never started its own
 
 
+def test_the_stop_signal_waits_for_the_check_once_callbacks_run():
+    signals = StopSignals()
+    with pytest.raises(Stop, match='SIGTERM'):
+        signals(signal.SIGTERM, None)           # starting up: at once
+    signals = StopSignals()
+    signals.defer = True
+    signals(signal.SIGINT, None)                # inside a callback, say: nothing yet
+    with pytest.raises(Stop, match='SIGINT'):
+        signals.check()                         # between spins
+    with pytest.raises(Stop, match='SIGTERM'):
+        signals(signal.SIGTERM, None)           # a second one: at once
+
+
 def test_the_stall_hook_restarts_or_stops_by_policy(capsys):
     spec = NodeSpec('shoulder_m1_pid', 'vsa_arm_control.motor_pid_node', 'MotorPidNode',
                     {'motor': 'shoulder_m1'})
@@ -199,3 +214,4 @@ def test_the_launcher_names_a_process_that_died_and_stops(launched):
     while time.monotonic() < end and any(os.path.exists(f'/proc/{p}') for p in others):
         time.sleep(0.05)
     assert not [p for p in others if os.path.exists(f'/proc/{p}')]
+

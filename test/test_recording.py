@@ -8,27 +8,38 @@
 * ended by SIGTERM, ``vsa_arm scenario --record`` (headless and --ros, the
   latter's lockstep stamps are plant steps) exits 143 and leaves a bag that
   opens, whose joint_states are every step from the first to the last;
-* ``vsa_arm_launch --record`` ended by SIGTERM leaves a bag that opens, holds
-  the loop's topics and joint_states without a gap up to the stop;
+* BagRecorder: ``close()`` records every message waiting in its subscriptions
+  (a backlog on 25 topics, nothing spun); ``on_subscribed`` hears of each new
+  subscription; ``summary()`` counts the bag and names the expected nodes it
+  has not discovered;
+* ``vsa_arm_launch --record`` says when it starts recording a topic (the
+  launcher discovers each process on its own, up to seconds apart); ended by
+  SIGTERM it leaves a bag that opens and holds the loop's topics, and every
+  joint_states a test subscriber got from that point to the stop; it reports
+  the bag's size, and no callback exception;
 * ``vsa_arm bag info`` names topics and counts, ``bag plot`` writes a PNG.
 """
 
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
 import pytest
+from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from vsa_arm_bringup import cli
 from vsa_arm_bringup.client import ArmClient
-from vsa_arm_bringup.recording import BagWriter, float_array_cdr, typestore
+from vsa_arm_bringup.recording import BagRecorder, BagWriter, float_array_cdr, typestore
 from vsa_arm_bringup.scenarios import impact_load
 from vsa_arm_bringup.scenarios.runner import run_scenario
 from vsa_arm_bringup.testing import reserved_domain
@@ -50,8 +61,10 @@ def read_bag(path):
 
 
 def header_stamps(messages):
+    """Header stamps [ns] of [(receive stamp, message)] or of [message]."""
     return np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-                     for _, m in messages], dtype=np.int64)
+                     for m in (x[1] if isinstance(x, tuple) else x for x in messages)],
+                    dtype=np.int64)
 
 
 @pytest.mark.parametrize('data,dims', [([], ()), ([1.5, -2.0, 3e-9], ()),
@@ -108,19 +121,48 @@ def test_headless_recording_holds_every_step(tmp_path):
         pytest.approx(result.trace.stiffness_used[-1, 0])
 
 
+def test_recorder_close_records_every_waiting_message(ros, tmp_path):
+    # A backlog on many topics: a spin of the executor runs one topic's event.
+    names = [f'/vsa_arm/chatter{k}' for k in range(25)]
+    sender = ros.add(Node, node_name='sender', namespace='/vsa_arm')
+    pubs = [sender.create_publisher(Float64MultiArray, name, 100) for name in names]
+    subscribed = []
+    recorder = BagRecorder(ros.add(Node, node_name='recorder'), tmp_path / 'bag',
+                           topics=names, discover_period=0.05,
+                           on_subscribed=lambda topics, t: subscribed.append((topics, t)))
+    try:
+        assert ros.spin_until(lambda: len(recorder.subscriptions) == len(names))
+        for pub in pubs:
+            ros.wait_for_subscribers(pub)
+        for i in range(8):                  # nothing spins from here to close()
+            for pub in pubs:
+                pub.publish(Float64MultiArray(data=[float(i)]))
+    finally:
+        recorder.close()
+    assert sorted(t for topics, _ in subscribed for t in topics) == sorted(names)
+    assert all(seconds >= 0.0 for _, seconds in subscribed)
+    bag = read_bag(tmp_path / 'bag')
+    assert {t: [m.data[0] for _, m in bag.get(t, [])] for t in names} == \
+        {t: list(range(8)) for t in names}
+    assert recorder.summary(['/vsa_arm/sender', '/vsa_arm/nobody']) == \
+        f'{tmp_path / "bag"}: 200 messages on 25 topics; not discovered, so not ' \
+        'recorded: /vsa_arm/nobody'
+
+
 def recorded_bytes(path):
     files = list(Path(path).glob('*/*.mcap')) + list(Path(path).glob('*.mcap'))
     return max((f.stat().st_size for f in files), default=0)
 
 
-def wait_for_bytes(proc, path, size, timeout=WAIT):
-    """Until a file under ``path`` holds ``size`` bytes (the writer flushed a chunk)."""
+def wait_for_bytes(proc, path, size, timeout=WAIT, pause=time.sleep):
+    """Until a file under ``path`` holds ``size`` bytes (the writer flushed a chunk);
+    ``pause(s)`` between looks."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         assert proc.poll() is None, proc.communicate()[1][-3000:]
         if recorded_bytes(path) >= size:
             return
-        time.sleep(0.05)
+        pause(0.05)
     raise AssertionError(f'nothing recorded under {path} within {timeout} s')
 
 
@@ -153,6 +195,22 @@ def test_scenario_recording_survives_sigterm(tmp_path, mode):
     assert np.all(np.diff(stamps) == STEP_NS)       # every step, first to last
 
 
+class Lines:
+    """The lines of a text stream, read by a thread as they come."""
+
+    def __init__(self, stream):
+        self.lines = []
+        self._thread = threading.Thread(target=lambda: self.lines.extend(stream), daemon=True)
+        self._thread.start()
+
+    def find(self, *parts):
+        return next((line for line in list(self.lines) if all(p in line for p in parts)), None)
+
+    def text(self):
+        self._thread.join(WAIT)
+        return ''.join(self.lines)
+
+
 def test_launcher_recording_survives_sigterm(tmp_path):
     bag = tmp_path / 'suite'
     with reserved_domain() as domain:
@@ -162,23 +220,40 @@ def test_launcher_recording_survives_sigterm(tmp_path):
             [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', '--discovery-wait', '0',
              '--record', str(bag)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
             text=True)
+        log = Lines(proc.stderr)
         try:
-            with ArmClient(domain_id=domain, timeout=WAIT) as arm:   # every node is up
+            with ArmClient(domain_id=domain, timeout=WAIT) as arm:
+                seen = arm.stream('joint_states', JointState, keep=100_000)   # the reference
                 arm.wait_until_ready()
-                assert arm.spin_until(arm.decoupler_status)
-                wait_for_bytes(proc, bag, recorded_bytes(bag) + (1 << 20))
+                # The launcher discovers the plant process on its own, up to seconds after
+                # this client has: from its word on, it records joint_states.
+                assert arm.spin_until(lambda: log.find('] recording /', '/vsa_arm/joint_states'))
+                start = len(seen)
+                assert arm.spin_until(lambda: len(seen) >= start + 1000)      # 2 s of steps
+                wait_for_bytes(proc, bag, recorded_bytes(bag) + (1 << 20), pause=arm.spin_for)
+                reference = header_stamps(seen)
         finally:
             stopped = time.time_ns()
             code = terminate(proc)
-    assert code == 0, proc.stderr.read()[-3000:]
+    stderr = log.text()
+    assert code == 0, stderr[-3000:]
     topics = read_bag(bag)
     for name in ('joint_states', 'motor_states', 'motor_command', 'motor_setpoint',
                  'decoupler/status', 'joint_stiffness', 'spring_tension'):
         assert topics.get(f'/vsa_arm/{name}'), f'{name} not recorded: {sorted(topics)}'
-    received = np.array([s for s, _ in topics['/vsa_arm/joint_states']])
-    assert len(received) > 200
-    assert np.max(np.diff(received)) < 0.5e9                # no gap while recording
-    assert stopped - received[-1] < 1.0e9                   # ... up to the stop
+    summary = log.find(f'{bag}: ', ' messages on ')
+    assert summary and 'not discovered' not in summary, stderr[-3000:]
+    assert 'Exception in' not in stderr, stderr[-3000:]
+    # Every state this client got, from the bag's first to 0.5 s before the stop, is in
+    # the bag or counted as lost by DDS (a recorder that falls behind its reliable
+    # writers' history of 10 samples under load): nothing goes missing unsaid.
+    recorded = header_stamps(topics['/vsa_arm/joint_states'])
+    window = reference[(reference >= recorded[0]) & (reference < stopped - 500_000_000)]
+    assert len(window) > 200
+    missing = window[~np.isin(window, recorded)]
+    lost = re.search(r'lost by DDS: .*/vsa_arm/joint_states (\d+)', summary)
+    assert len(missing) <= (int(lost.group(1)) if lost else 0), \
+        f'{len(missing)} of {len(window)} joint_states not in the bag: {summary}'
 
 
 def test_bag_info_and_plot(tmp_path, capsys):

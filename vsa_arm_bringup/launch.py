@@ -41,7 +41,15 @@ meanwhile (--hold, vsa_arm_bringup.node_group) and start ROS only after it.
 Signals: SIGINT/SIGTERM stop the suite: each node gets SIGINT (its clean
 shutdown), then SIGTERM after ``--stop-timeout`` s, then SIGKILL. Children also
 get SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG), so none is left
-behind.
+behind. Once the suite starts, the launcher's own stop is taken between spins
+(supervise.StopSignals), never inside a callback; a second signal stops at once.
+
+``--record DIR`` (vsa_arm_bringup.recording): each topic from when the
+launcher has discovered its publisher, which for one process can come
+seconds after another (DDS discovers each pair of processes on its own);
+the launcher says when it starts each batch of topics, and at the stop how
+many messages the bag holds, naming any node it never discovered and any
+messages DDS reported lost.
 
 Discovery: ROS_DOMAIN_ID is honoured (or ``--domain-id``). An unset or empty
 ROS_AUTOMATIC_DISCOVERY_RANGE becomes LOCALHOST (vsa_arm_bringup.environment);
@@ -83,7 +91,7 @@ from . import launch_hardware as hardware
 from .monitor import DiagnosticsListener, loop_text
 from .suite import LAUNCHER_NODE, LAYOUTS, build_in_process, lockstep, plant_nodes, \
     process_groups, suite
-from .supervise import InProcessSuite, ProcessSuite, report, set_realtime
+from .supervise import InProcessSuite, ProcessSuite, Stop, StopSignals, report, set_realtime
 from .watch import SuiteWatch
 
 CONFLICT_WAIT = 1.0      # s of discovery in which a running suite must show up
@@ -98,16 +106,8 @@ DEMO_POSES = (  # (q_shoulder, q_elbow [rad], K_shoulder, K_elbow [N m/rad])
 )
 
 
-class Stop(Exception):
-    """Raised by the signal handlers to leave the main loop."""
-
-
 class SuiteFailed(Exception):
     """A node died or stalled and the policy says stop; args[0] is the exit code."""
-
-
-def _on_signal(signum, _frame):
-    raise Stop(signal.Signals(signum).name)
 
 
 class MonitorNode(PolledInputs, Node):
@@ -298,15 +298,17 @@ def main(argv=None):
                        args.stall_timeout, 2 * args.stall_timeout)
 
     def supervise():
+        signals.check()
         failed = running.poll() if running is not None else None
         for name, detail in watch.stalled(time.monotonic()) if running is not None else ():
             failed = failed or running.stalled(name, detail)
             watch.forget(name)
         if failed is not None:
             raise SuiteFailed(failed)
+    signals = StopSignals()
     try:
-        signal.signal(signal.SIGINT, _on_signal)
-        signal.signal(signal.SIGTERM, _on_signal)
+        signal.signal(signal.SIGINT, signals)
+        signal.signal(signal.SIGTERM, signals)
         if layout == 'single' and args.realtime is not None:
             _realtime_self(args.realtime)     # before ROS: its threads inherit the policy
         rclpy.init(args=['--ros-args', *(a for f in params_files for a in ('--params-file', f))],
@@ -331,9 +333,11 @@ def main(argv=None):
             return 1
         if args.record:
             from .recording import BagRecorder
-            recorder = BagRecorder(nodes[0], args.record)
+            recorder = BagRecorder(nodes[0], args.record, on_subscribed=lambda topics, t: report(
+                f'recording {", ".join(topics)} (from +{t:.1f} s)'))
             report(f'recording into {args.record}')
         client.on_spin = supervise
+        signals.defer = True                  # callbacks run from here on
         if layout == 'single':
             running = InProcessSuite(build_in_process(context, namespace, specs))
             for node in running.nodes:
@@ -366,7 +370,8 @@ def main(argv=None):
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
             if recorder is not None:
-                recorder.close(executor)
+                recorder.close()
+                report(recorder.summary([client.resolve_node(s.name) for s in specs]))
         finally:
             if running is not None:
                 running.stop()

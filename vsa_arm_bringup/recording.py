@@ -16,6 +16,17 @@ bag info/play``, Foxglove and rosbags itself.
   node clock's receive time (simulated time on a node with use_sim_time), as
   rosbag2 does. ``topics=None`` records every topic the graph shows,
   rediscovered every ``discover_period`` s; ``exclude`` leaves some out.
+  A topic is recorded from when this node has discovered its publisher: DDS
+  discovers each pair of processes on its own, in up to a few seconds (Fast
+  DDS announces a participant every 3 s), so one process's topics can start
+  seconds after another's. ``on_subscribed(topics, seconds)`` hears of each
+  batch of new subscriptions and how long after the start they came, so a
+  caller can say so (rosbag2 logs each subscription for the same reason).
+  ``close()`` takes every message waiting in the subscriptions, without
+  spinning, before it closes the bag. ``lost`` counts per topic what DDS
+  reports lost to its subscription (reliable, but a writer resends only what
+  its history still holds, 10 samples in the suite: 20 ms at 500 Hz, less
+  than a loaded machine can hold up the recorder); ``summary()`` says so.
 * ``float_array_cdr``: a std_msgs/Float64MultiArray serialized without
   rclpy, for recordings of headless runs.
 
@@ -27,6 +38,7 @@ import fnmatch
 import queue
 import struct
 import threading
+import time
 
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -134,19 +146,24 @@ class BagRecorder:
 
     topics: full names, or None for every topic in the graph (minus
     ``exclude`` fnmatch patterns). The caller spins the node; ``close()``
-    takes what is waiting in the subscriptions (spinning ``executor`` when
-    given), then closes the bag.
+    takes what is waiting in the subscriptions, then closes the bag.
+    on_subscribed(topics, seconds): called from ``discover`` with the topics
+    it has just subscribed to and the time since the recorder started [s].
     """
 
     def __init__(self, node, path=None, topics=None, exclude=DEFAULT_EXCLUDE, storage='mcap',
-                 depth=DEPTH, on_message=None, discover_period=DISCOVER_PERIOD):
+                 depth=DEPTH, on_message=None, discover_period=DISCOVER_PERIOD,
+                 on_subscribed=None):
         self.node = node
         self.writer = BagWriter(path, storage) if path is not None else None
         self.wanted = None if topics is None else set(topics)
         self.exclude = tuple(exclude)
         self.depth = depth
         self.on_message = on_message
+        self.on_subscribed = on_subscribed
+        self.started = time.monotonic()
         self.subscriptions = {}              # topic -> (subscription, type name)
+        self.lost = {}                       # topic -> messages DDS reported lost
         self.discover()
         self._timer = node.create_timer(discover_period, self.discover) \
             if discover_period else None
@@ -158,11 +175,13 @@ class BagRecorder:
 
     def discover(self):
         """Subscribe to the recorded topics that have appeared since the last look."""
+        from rclpy.event_handler import SubscriptionEventCallbacks
         from vsa_arm_control.ros_common import clock_ns
 
         from .messages import message_class
         from .ros_client import matching_qos
         clock = self.node.get_clock()
+        new = []
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subscriptions or not self._recorded(topic) or len(types) != 1:
                 continue
@@ -181,19 +200,54 @@ class BagRecorder:
                     self.writer.write(topic, msgtype, stamp, raw)
                 if self.on_message is not None:
                     self.on_message(topic, raw, stamp)
-            sub = self.node.create_subscription(cls, topic, callback,
-                                                matching_qos(infos, self.depth), raw=True)
+            def lost(info, topic=topic):
+                self.lost[topic] = info.total_count
+            sub = self.node.create_subscription(
+                cls, topic, callback, matching_qos(infos, self.depth), raw=True,
+                event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
             self.subscriptions[topic] = (sub, msgtype)
+            new.append(topic)
+        if new and self.on_subscribed is not None:
+            self.on_subscribed(new, time.monotonic() - self.started)
 
-    def close(self, executor=None, drain=20):
-        """Stop recording: up to ``drain`` non-blocking spins of ``executor`` for what has
-        arrived, then destroy the subscriptions and close the bag."""
+    def take_waiting(self):
+        """Record what waits in the subscriptions now, without the executor (a spin
+        runs one subscription's event, a backlog of a dozen 500 Hz topics is hundreds
+        of them); at most ``depth`` per subscription, so what keeps arriving cannot
+        hold it up. Returns how many it took."""
+        taken = 0
+        for sub, _ in self.subscriptions.values():
+            for _ in range(self.depth):
+                with sub.handle:
+                    message = sub.handle.take_message(sub.msg_type, sub.raw)
+                if message is None:
+                    break
+                sub.callback(message[0])
+                taken += 1
+        return taken
+
+    def summary(self, nodes=()):
+        """'DIR: N messages on M topics' of the bag, naming those of ``nodes`` (full
+        node names) that this node does not see: a process it has not discovered
+        has none of its topics in the bag."""
+        counts = self.writer.counts
+        text = f'{self.writer.path}: {sum(counts.values())} messages on {len(counts)} topics'
+        seen = {f'{ns.rstrip("/")}/{name}'
+                for name, ns in self.node.get_node_names_and_namespaces()}
+        missing = [n for n in nodes if n not in seen]
+        if missing:
+            text += f'; not discovered, so not recorded: {", ".join(missing)}'
+        if self.lost:
+            text += '; lost by DDS: ' + ', '.join(f'{t} {n}' for t, n in sorted(self.lost.items()))
+        return text
+
+    def close(self):
+        """Stop recording: record what has arrived (``take_waiting``), destroy the
+        subscriptions, close the bag."""
         if self._timer is not None:
             self.node.destroy_timer(self._timer)
             self._timer = None
-        if executor is not None:
-            for _ in range(drain):
-                executor.spin_once(timeout_sec=0.0)
+        self.take_waiting()
         for sub, _ in self.subscriptions.values():
             self.node.destroy_subscription(sub)
         self.subscriptions = {}

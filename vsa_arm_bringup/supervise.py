@@ -40,6 +40,30 @@ def report(message):
     print(f'{start}[vsa_arm_launch] {message}', file=sys.stderr, flush=True)
 
 
+class Stop(Exception):
+    """Raised by StopSignals to leave the launcher's loop."""
+
+
+class StopSignals:
+    """The SIGINT/SIGTERM handler: raises Stop at once until ``defer`` is set, then only
+    in ``check()``, between spins (raised inside a callback, a recorder's say, Stop
+    would abort the executor's event and be logged as a FATAL callback exception); a
+    second signal raises at once (something blocks)."""
+
+    def __init__(self):
+        self.received = []
+        self.defer = False
+
+    def __call__(self, signum, _frame):
+        self.received.append(signal.Signals(signum).name)
+        if not self.defer or len(self.received) > 1:
+            raise Stop(self.received[-1])
+
+    def check(self):
+        if self.received:
+            raise Stop(self.received[0])
+
+
 def describe_exit(code) -> str:
     """'exited with code 1' / 'was killed by SIGKILL' for a Popen returncode."""
     if code < 0:

@@ -166,7 +166,6 @@ def record(args):
     topics = [topic_name(t, args.namespace) for t in args.topics] or None
     exclude = tuple(args.exclude) if args.exclude is not None else DEFAULT_EXCLUDE
     previous = signal.signal(signal.SIGTERM, _raise_stop)
-    recorder = None
     try:
         with client(args) as arm:
             recorder = BagRecorder(arm.node, args.bag, topics, exclude, args.storage)
@@ -178,12 +177,10 @@ def record(args):
             except (KeyboardInterrupt, _Stop):
                 pass
             finally:
-                recorder.close(arm.executor)
+                recorder.close()
+            print(recorder.summary(), file=sys.stderr)
     finally:
         signal.signal(signal.SIGTERM, previous)
-    counts = recorder.writer.counts if recorder is not None else {}
-    print(f'{args.bag}: {sum(counts.values())} messages on {len(counts)} topics',
-          file=sys.stderr)
     return 0
 
 

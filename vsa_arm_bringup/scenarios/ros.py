@@ -183,7 +183,7 @@ class LocalSuite:
         recorder = getattr(self, 'recorder', None)
         try:
             if recorder is not None:
-                recorder.close(self.executor)
+                recorder.close()
         finally:
             self.executor.shutdown()
             for node in self.nodes:
