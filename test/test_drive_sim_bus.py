@@ -9,6 +9,8 @@ changes nothing: an RPDO of the wrong length, an RPDO on a disabled COB-ID, an
 illegal controlword, a SYNC with 2 data bytes; PDOs are ignored before NMT
 start; the host heartbeat loss quick-stops it (0x6007 = 3) with EMCY 0x8130; an
 injected fault is reported (EMCY, statusword, 0x603F) and cleared by a fault reset.
+A drive that fell behind (SYNCs queued while its thread could not run) answers the
+newest SYNC of the backlog as soon as it runs again, the older ones superseded.
 """
 
 import struct
@@ -195,6 +197,23 @@ def test_host_heartbeat_loss_quick_stops(rig):
     assert wait_for(lambda: sim.drives[0].model.state is ds.State.QUICK_STOP_ACTIVE)
     assert time.monotonic() - last_beat[0] >= consumer_ms * 1e-3
     assert wait_for(lambda: ds.EMCY_HEARTBEAT in m.emcy_codes())
+
+
+def test_a_drive_that_fell_behind_answers_the_newest_sync_of_its_backlog(rig):
+    sim, m = rig
+    m.configure()
+    m.net.nmt.state = 'OPERATIONAL'
+    m.cycle(0x06)                                    # answering
+    replies, superseded = len(m.received(0x181)), sim.superseded_syncs
+    with sim.lock:                  # its bus thread waits at the next frame or housekeeping
+        for _ in range(20):
+            m.net.send_message(0x80, b'')
+            time.sleep(0.002)
+    # no further SYNC: the backlog's newest is answered (dropping every SYNC that had
+    # waited in the queue answered none)
+    assert wait_for(lambda: len(m.received(0x181)) > replies)
+    assert wait_for(lambda: sim.superseded_syncs - superseded >= 18)
+    assert len(m.received(0x181)) - replies <= 2
 
 
 def test_injected_fault_reported_and_reset(rig):

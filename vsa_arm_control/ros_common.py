@@ -4,6 +4,7 @@ Only conversion and wiring lives here; the physics and control are in the pure
 modules (model, decoupler, pid, vsa_arm_sim.plant).
 """
 
+import gc
 import math
 import os
 import signal
@@ -47,12 +48,24 @@ def make_executor(context=None, kind=None):
     return SingleThreadedExecutor(context=context)
 
 
+def freeze_startup_heap():
+    """Collect once, then move every object the process holds into the garbage
+    collector's permanent generation (gc.freeze): the modules, nodes and compiled
+    kernels built at start are never walked again. Otherwise each full collection
+    walks all of them with the GIL held, stalling every thread of the process (a
+    bus cycle, a 500 Hz loop) for tens of ms, for far longer on a busy host."""
+    gc.collect()
+    gc.freeze()
+
+
 def spin_nodes(node_factories, args=None, executor_kind=None):
     """Init rclpy, create the nodes, spin until SIGINT/SIGTERM, always shut down.
 
     Each factory is called as ``factory(context=...)`` (a Node subclass works).
     The signal handlers only raise a flag that the spin loop checks between
-    callbacks, so no callback is cut short by a shut-down context.
+    callbacks, so no callback is cut short by a shut-down context. Once the nodes
+    are built, what the process holds is frozen out of the cyclic garbage
+    collector (``freeze_startup_heap``).
     """
     stop = []
 
@@ -78,6 +91,7 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         executor = make_executor(context, executor_kind)
         for node in nodes:
             executor.add_node(node)
+        freeze_startup_heap()
         # A bounded spin_once loop, not executor.spin(): this rclpy's
         # EventsExecutor.spin() runs no callbacks in a console-script process and
         # ignores signals, while spin_once() runs at full rate.

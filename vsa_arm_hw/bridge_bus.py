@@ -1,12 +1,13 @@
 """The bridge's I/O around a BridgeCore: the drives' setup over SDO and the SYNC cycle.
 
 ``BridgeBus`` opens the bus (vsa_arm_hw.bus), sets the drives up at configure
-(NMT, checks, PDO mapping, zeroing, limits), runs the cycle thread at the
-SYNC rate and hands every received frame to the core; ``CycleStats`` counts
-cycles and SYNC -> replies latencies for the diagnostics.
+(NMT, checks, PDO mapping, zeroing, limits), and runs one bus thread that hands
+every received frame to the core and, once started, runs the SYNC cycle;
+``CycleStats`` counts cycles and SYNC -> replies latencies for the diagnostics.
 """
 
 import collections
+import math
 import sys
 import threading
 import time
@@ -16,6 +17,7 @@ import can
 from can.interfaces.virtual import VirtualBus
 import canopen
 
+from vsa_arm_control.rates import INPUT_LATE_S
 from .bus import GatedNetwork, open_bus
 
 
@@ -26,13 +28,22 @@ class ConfigureError(RuntimeError):
 class BridgeBus:
     """The bridge's I/O around a BridgeCore: the drives' setup over SDO and the SYNC cycle.
 
-    Threads: the cycle thread (``before_cycle()``, ``begin_cycle`` and sending,
-    at ``rate``) and python-can's notifier (every received frame ->
-    ``on_frame``); both hold ``lock`` around the core. ``on_measurement(m)``
-    and ``on_event(level, text)`` are called from them, outside the lock.
+    One bus thread, from ``connect`` to ``shutdown``: every received frame ->
+    ``on_frame`` and, once ``start_cycle``, the cycle at ``rate``
+    (``before_cycle()``, ``begin_cycle``, sending). Before each cycle it reads
+    every frame already received, so replies are judged only once read: a host
+    that holds the thread up delays the SYNCs (late cycles and a warning; the
+    drives' heartbeat consumers judge that silence), but replies waiting unread
+    in the receive queue never count as missed (with a receive thread of its
+    own, scheduled apart from the cycle, they would). It holds ``lock`` around
+    the core; ``on_measurement(m)`` and ``on_event(level, text)`` are called
+    from it, outside the lock.
     """
 
     SDO_TIMEOUT = 1.0
+    IDLE_WAIT_S = 0.01          # the bus thread's longest wait for a frame before the cycle
+    STALL_REPORT_S = INPUT_LATE_S    # a cycle this late is named in a warning ...
+    STALL_REPORT_EVERY_S = 1.0       # ... at most once a second
 
     def __init__(self, config, on_measurement=None, on_event=None, before_cycle=None):
         from .bridge_core import BridgeCore
@@ -46,8 +57,11 @@ class BridgeBus:
         self.nodes = []
         self._thread = None
         self._stop = threading.Event()
+        self._cycling = threading.Event()
         self.stats = CycleStats()
         self._error_code_read = set()
+        self._stalls = []               # cycle delays [s] not yet reported
+        self._stall_reported_at = -math.inf
 
     # --- connect / configure ----------------------------------------------------------
 
@@ -55,7 +69,7 @@ class BridgeBus:
         from .od import drive_object_dictionary
         v, c = self.config.values, self.config
         bus = open_bus(v['bus.interface'], v['bus.channel'], v['bus.bitrate'], v['bus.port'])
-        self.network = GatedNetwork(bus)
+        self.network = GatedNetwork(bus, notifier=False)    # read by the bus thread
         self._sender_stamps = isinstance(bus, VirtualBus)
         tension = None if c.tension_object is None else \
             (c.tension_object.index, c.tension_object.subindex)
@@ -68,6 +82,9 @@ class BridgeBus:
         for cob_id in self.core._by_cob:
             self.network.subscribe(cob_id, self._on_frame)
         self.network.connect()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name='bridge_bus', daemon=True)
+        self._thread.start()
 
     def configure(self, boot_timeout=2.0):
         """NMT reset, checks, PDO mapping, zeroing, limits, NMT start, first cycle.
@@ -171,46 +188,76 @@ class BridgeBus:
     def start_cycle(self):
         if sys.getswitchinterval() > 0.001:   # a GIL hand-over within the cycle's slack
             sys.setswitchinterval(0.0005)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._cycle_loop, name='bridge_cycle',
-                                         daemon=True)
-        self._thread.start()
+        self._cycling.set()
 
     def stop_cycle(self):
+        """No more SYNCs after the cycle under way (the bus thread goes on reading)."""
+        self._cycling.clear()
+
+    def _stop_thread(self):
         self._stop.set()
         if self._thread is not None:
             self._thread.join(2.0)
             self._thread = None
 
-    def _cycle_loop(self):
+    def _run(self):
+        """The bus thread (see the class docstring)."""
         period = self.config.period
-        next_t = last = time.monotonic()
+        next_t = last = None
         while not self._stop.is_set():
-            now = time.monotonic()
-            if now < next_t:
-                time.sleep(next_t - now)
+            if not self._cycling.is_set():
+                self._receive(self.IDLE_WAIT_S)
+                next_t = None
                 continue
+            now = time.monotonic()
+            if next_t is None:
+                next_t = last = now
+            if now < next_t:
+                self._receive(min(next_t - now, self.IDLE_WAIT_S))
+                continue
+            self._receive(0.0)                 # what has come is read before it is judged
+            now = time.monotonic()
             if now - next_t > 0.5 * period:    # late: start again from now, never two
                 self.stats.late += 1           # SYNCs closer than half a period (the
-                next_t = now                   # drives interpolate over the interval)
+                self._note_stall(now - next_t, now)   # drives interpolate over the
+                next_t = now                   # interval)
             if now - last < 0.5 * period:
                 next_t = last + 0.5 * period
                 continue
             last = now
-            self.before_cycle()                # takes the commands waiting (cycle thread)
-            with self.lock:
-                frames = self.core.begin_cycle(now, time.time_ns())
-                events, self.core.events = self.core.events, []
-            self.stats.cycle(now)
-            for cob_id, data in frames:
-                try:
-                    self.network.send_message(cob_id, data)
-                except can.CanError as exc:
-                    self.stats.send_errors += 1
-                    if self.stats.send_errors in (1, 100, 10000):
-                        events.append(('error', f'CAN send failed ({exc})'))
-            self._report(events)
+            self._cycle(now)
             next_t += period
+
+    def _receive(self, timeout):
+        self.network.dispatch(self.network.receive(timeout))
+
+    def _cycle(self, now):
+        self.before_cycle()                    # takes the commands waiting
+        with self.lock:
+            frames = self.core.begin_cycle(now, time.time_ns())
+            events, self.core.events = self.core.events, []
+        self.stats.cycle(now)
+        for cob_id, data in frames:
+            try:
+                self.network.send_message(cob_id, data)
+            except can.CanError as exc:
+                self.stats.send_errors += 1
+                if self.stats.send_errors in (1, 100, 10000):
+                    events.append(('error', f'CAN send failed ({exc})'))
+        self._report(events)
+
+    def _note_stall(self, late, now):
+        """A cycle ``late`` [s] behind its time: named in a warning (throttled), not a trip."""
+        if late < self.STALL_REPORT_S:
+            return
+        self._stalls.append(late)
+        if now - self._stall_reported_at >= self.STALL_REPORT_EVERY_S:
+            self._stall_reported_at = now
+            n, worst = len(self._stalls), max(self._stalls)
+            self._stalls = []
+            self.on_event('warn', f'SYNC cycle {worst:.3f} s late: the bus thread was held up '
+                          '(busy host?)' + (f', {n} such delays since the last report'
+                                            if n > 1 else ''))
 
     def _report(self, events, measurement=None):
         """Hand events and a measurement to the owner; its errors never stop the cycle."""
@@ -312,9 +359,10 @@ class BridgeBus:
     def shutdown(self, timeout=0.5):
         """Quick stop, wait for the drives to report it (bounded), stop, disconnect."""
         halted = True
-        if self._thread is not None:
+        if self._cycling.is_set():
             halted = self.disable(timeout)
             self.stop_cycle()
+        self._stop_thread()
         if self.network is not None:
             self.network.disconnect()
             self.network = None

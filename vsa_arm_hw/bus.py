@@ -63,13 +63,15 @@ class OwnFramesSkippedUdpBus(UdpMulticastBus):
         _enlarge_buffers(self._tx)
 
     def _recv_internal(self, timeout):
-        result = self._multicast.recv(timeout)
-        if not result:
-            return None, False
-        data, sender, timestamp = result
-        if sender[1] == self._tx_port:
-            return None, False          # our own: BusABC.recv goes on with the time left
-        try:
+        while True:
+            result = self._multicast.recv(timeout)
+            if not result:
+                return None, False          # BusABC.recv goes on with the time left
+            data, sender, timestamp = result
+            if sender[1] != self._tx_port:
+                break
+            timeout = 0.0                   # our own: skipped, and whatever is queued behind
+        try:                                # it is looked at now (recv(0) drains past it)
             return unpack_message(data, replace={'timestamp': timestamp}, check=True), False
         except Exception as exc:  # noqa: BLE001 - as python-can reports it
             raise can.CanOperationError('could not unpack received message') from exc
@@ -130,16 +132,54 @@ class GatedNetwork(canopen.Network):
     a full transmit queue must cost the cycle a frame, not stall it. (On
     udp_multicast a receiver that stops reading fills the sender's socket buffer:
     measured here, blocking sends stalled the bridge's cycle for up to 170 ms.)
+
+    ``notifier=False``: ``connect()`` starts no python-can Notifier thread; the
+    owner reads the bus itself in the thread that judges what came (``receive``
+    then ``dispatch``), so that a watchdog never counts as missing a frame that
+    is waiting, unread, in the receive queue (two threads run when the host
+    lets them, not in step).
     """
 
     NOTIFIER_CYCLE = 0.05
     NOTIFIER_SHUTDOWN_TIMEOUT = 2.0
+    RECEIVE_LIMIT = 10000           # frames read at once at most (a flood still yields)
 
-    def __init__(self, bus=None, send_timeout=0.001):
+    def __init__(self, bus=None, send_timeout=0.001, notifier=True):
         super().__init__(bus)
         self.silent = False
         self.send_timeout = send_timeout
         self.send_dropped = 0           # frames not sent within send_timeout
+        self.notifier_thread = notifier
+        self.receive_errors = 0         # frames the interface could not read or unpack
+
+    def connect(self, *args, **kwargs):
+        if self.notifier_thread:
+            return super().connect(*args, **kwargs)
+        if self.bus is None:
+            raise RuntimeError('GatedNetwork(notifier=False) needs an open bus')
+        return self
+
+    def receive(self, timeout):
+        """Every frame the bus holds now, waiting up to ``timeout`` [s] for the first
+        (python-can Messages, in order; [] if none came)."""
+        frames = []
+        while len(frames) < self.RECEIVE_LIMIT:
+            try:
+                msg = self.bus.recv(timeout if not frames else 0.0)
+            except can.CanOperationError:
+                self.receive_errors += 1
+                break
+            if msg is None:
+                break
+            frames.append(msg)
+        return frames
+
+    def dispatch(self, frames):
+        """Hand frames to the subscribers, as the Notifier would (each listener,
+        which for canopen skips error and remote frames and logs a callback's error)."""
+        for msg in frames:
+            for listener in self.listeners:
+                listener(msg)
 
     def send_message(self, can_id, data, remote=False):
         if self.silent:

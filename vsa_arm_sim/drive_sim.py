@@ -8,9 +8,17 @@ aligned with wall time: at a SYNC each drive sends its TPDOs sampled there
 and applies the RPDO data it latched, then the plant steps on to where the
 next SYNC is due (timing ``sync``, see DriveSimConfig: a reply leaves at once,
 as a real drive's sync TPDO does). Without
-SYNCs (bus silence, a dead master) a housekeeping thread keeps the physics
-running, 5 ms behind wall time, and checks the heartbeat consumers; it also
-produces each drive's heartbeat.
+SYNCs (bus silence, a dead master) housekeeping keeps the physics running,
+5 ms behind wall time, and checks the heartbeat consumers; it also produces
+each drive's heartbeat.
+
+One bus thread reads every frame the bus holds, handles them in order, then
+does the housekeeping when due, so a heartbeat consumer judges only after
+the heartbeats already received are read. When this process falls behind (a
+starved host), a read holds several SYNCs: only the newest is answered, at
+once, and the older ones are as good as lost (a real drive never sees one
+late; counted in ``superseded_syncs``), so a drive that lags answers late
+rather than not at all.
 
 What each drive reads from the rig (its ``DriveWiring``): its motor encoder
 (counts from the power-on count, so the bridge must zero it), the tension
@@ -24,6 +32,7 @@ trips in CSP).
 """
 
 from dataclasses import dataclass, field
+import sys
 import threading
 import time
 from typing import Optional, Tuple
@@ -40,7 +49,7 @@ from .plant import ArmPlant, JOINT_OF_MOTOR, initial_state
 FREE_RUN_LAG_S = 0.005        # timing wall: physics at most this far behind wall time
 FREE_RUN_AFTER_S = 0.5        # timing sync: physics runs on its own after this without SYNC
 HOUSEKEEPING_PERIOD_S = 0.002
-STALE_SYNC_PERIODS = 3        # a SYNC that waited longer in our queue is dropped
+SYNC_COB_ID = 0x80
 TIMINGS = ('sync', 'wall')
 
 
@@ -93,7 +102,7 @@ class DriveSimulator:
         self.config = config
         self.clock = clock
         self.lock = threading.RLock()
-        self.network = GatedNetwork(bus)
+        self.network = GatedNetwork(bus, notifier=False)    # read by our bus thread
         self.network.notify = self._locked(self.network.notify)
         self.plant = ArmPlant(config.model)
         x0 = initial_state(config.initial_joint_positions, config.initial_motor_positions)
@@ -123,11 +132,10 @@ class DriveSimulator:
             raise ValueError(f'timing must be one of {TIMINGS}, got {config.timing!r}')
         self.open_winding = [False] * 4
         self.syncs = 0
-        self.stale_syncs = 0
+        self.superseded_syncs = 0    # SYNCs read behind a newer one: not answered
         self._t0 = 0.0
         self._last_sync = self._last_tick = None
         self._due = 0.0              # timing sync: the plant time the SYNCs so far ask for
-        self._ahead = (0.0, 0.0)     # wall times [s] of the last stepping ahead
         self._stop = threading.Event()
         self._thread = None
         self._update_inputs()
@@ -141,10 +149,12 @@ class DriveSimulator:
     # --- life cycle --------------------------------------------------------------
 
     def start(self):
-        """Connect and run: the bus's notifier thread and the housekeeping thread."""
+        """Connect and run the bus thread (frames in, housekeeping)."""
+        if sys.getswitchinterval() > 0.001:   # a GIL hand-over within a SYNC's slack
+            sys.setswitchinterval(0.0005)
         self.network.connect()
         self.boot()
-        self._thread = threading.Thread(target=self._housekeeping, name='drive_sim', daemon=True)
+        self._thread = threading.Thread(target=self._run, name='drive_sim', daemon=True)
         self._thread.start()
         return self
 
@@ -234,20 +244,37 @@ class DriveSimulator:
                 drive.inputs[(ds.ADDITIONAL_POSITION_ACTUAL, 1)] = \
                     self.joint_axes[i].counts(x[JOINT_OF_MOTOR[i]])
 
-    # --- bus callbacks (notifier thread, under the lock) ---------------------------------
+    # --- the bus thread ---------------------------------------------------------------
+
+    def _run(self):
+        next_tick = self.clock()
+        while not self._stop.is_set():
+            frames = self.network.receive(max(next_tick - self.clock(), 0.0))
+            if frames:
+                self.network.dispatch(self.newest_sync_only(frames))
+            now = self.clock()
+            if now >= next_tick:
+                self.tick(now)
+                next_tick = now + HOUSEKEEPING_PERIOD_S
+
+    def newest_sync_only(self, frames):
+        """``frames`` (python-can Messages, in bus order) without the SYNCs that have a
+        newer SYNC behind them (counted in ``superseded_syncs``)."""
+        syncs = [i for i, m in enumerate(frames)
+                 if m.arbitration_id == SYNC_COB_ID and not m.is_extended_id]
+        if len(syncs) < 2:
+            return frames
+        old = set(syncs[:-1])
+        self.superseded_syncs += len(old)
+        return [m for i, m in enumerate(frames) if i not in old]
+
+    # --- bus callbacks (bus thread, under the lock) ---------------------------------------
 
     def _on_sync(self, cob_id, data, timestamp):
         now = self.clock()
         if not all([d.check_sync(data) for d in self.drives]):
             return
         nominal = self.drives[0].model.cycle_period or 2e-3
-        arrived = timestamp           # python-can stamps: time.time()
-        if arrived and self._ahead[0] <= arrived <= self._ahead[1]:
-            arrived = self._ahead[1]  # queued behind our own stepping ahead: not starved
-        waited = time.time() - arrived if arrived else 0.0
-        if waited > STALE_SYNC_PERIODS * nominal and self._last_sync is not None:
-            self.stale_syncs += 1      # queued while this process was starved: a real drive
-            return                     # never sees it late, so it is as good as lost
         # timing sync: the plant advances by the interval between the SYNCs' stamps
         # (when they were sent: what the bridge's dt is), not between their handling
         # here, which this process's scheduling would add to every sample. It has
@@ -274,9 +301,7 @@ class DriveSimulator:
         for drive in self.drives:
             drive.drain_emcy()
         if self.config.timing == 'sync':
-            started = time.time()
             self._advance(self._due + nominal)     # the next interval, before its SYNC
-            self._ahead = (started, time.time())
 
     def _on_nmt(self, cob_id, data, timestamp):
         if len(data) == 2:
@@ -300,7 +325,3 @@ class DriveSimulator:
                     frames.append(drive.heartbeat_frame())
         for cob, payload in frames:
             self.network.send_message(cob, payload)
-
-    def _housekeeping(self):
-        while not self._stop.wait(HOUSEKEEPING_PERIOD_S):
-            self.tick(self.clock())
