@@ -70,9 +70,9 @@ class Lockstep:
         self.sim.network.notify(0, bytearray([1, 0]), self.t)        # NMT start all
         return thetas
 
-    def cycle(self, n=1):
+    def cycle(self, n=1, judge=True):
         for _ in range(n):
-            frames = self.core.begin_cycle(self.t, int(self.t * 1e9))
+            frames = self.core.begin_cycle(self.t, int(self.t * 1e9), judge)
             self.sent_by_bridge += frames
             for cob, data in frames:
                 self.sim.network.notify(cob, bytearray(data), 0.0)   # 0: no wall stamp

@@ -1,12 +1,13 @@
-"""Pins vsa_arm_hw.bridge_bus.BridgeBus's one bus thread against simulated drives on a
+"""Pins vsa_arm_hw.bridge_bus.BridgeBus's two threads against simulated drives on a
 python-can virtual bus (no rclpy).
 
-Whatever holds up the bridge's handling of the drives' replies (here the owner's
-publishing, on_measurement, blocks for 1 s once) holds up its SYNC cycle too: the
-replies that came meanwhile are read before their cycle is judged, so the stall
-costs late cycles and a warning naming it, no reply counts as missed and the
-watchdog does not trip. (With a receive thread of its own, starved while the cycle
-thread ran on, every cycle of such a stall counted as bus silence.)
+When the reception thread is held up (here the owner's publishing, on_measurement,
+blocks for 1 s once) the cycle thread goes on sending SYNCs and heartbeats, and
+does not judge the cycles whose replies wait unread in the receive queue: no reply
+counts as missed, the watchdog does not trip, the drives stay enabled, and the delay
+is named in a warning. (Judging them, the bridge counted a starved reception thread
+as bus silence.) Held up for the cycles of ``heartbeat.consumer_time`` it trips,
+naming the reception, not the drives.
 """
 
 import threading
@@ -19,7 +20,7 @@ from vsa_arm_hw.params import bridge_config, default_values
 from vsa_arm_sim.drive_sim import DriveSimConfig, DriveSimulator, default_wiring
 
 STALL_S = 1.0
-MAX_MISSED = 250           # 0.5 s at 500 Hz: a stall of STALL_S would trip it twice over
+MAX_MISSED = 100           # 0.2 s at 500 Hz: judged, a stall of STALL_S would trip it
 
 
 def wait(predicate, timeout):
@@ -31,7 +32,9 @@ def wait(predicate, timeout):
     return bool(predicate())
 
 
-def test_a_held_up_bus_thread_costs_late_cycles_not_missed_replies():
+def held_up_reception(consumer_time):
+    """Run the bridge on the drives, hold its reception up STALL_S once; (trip, events,
+    drives all enabled at the end)."""
     channel = f'bridge_bus_test_{uuid.uuid4().hex}'
     sim = DriveSimulator(DriveSimConfig(wiring=default_wiring(power_on_counts=1234),
                                         initial_motor_positions=(0.3, 0.3, 0.3, 0.3)),
@@ -39,13 +42,12 @@ def test_a_held_up_bus_thread_costs_late_cycles_not_missed_replies():
     config = bridge_config(default_values(**{
         'bus.interface': 'virtual', 'bus.channel': channel,
         'zeroing.motor_positions': [0.3] * 4, 'watchdog.max_missed_cycles': MAX_MISSED,
-        'heartbeat.consumer_time': 3 * STALL_S}))      # the drives let the stall pass
-    stall, stalled, done = threading.Event(), threading.Event(), threading.Event()
+        'heartbeat.consumer_time': consumer_time}))
+    stall, done = threading.Event(), threading.Event()
     events = []
 
     def on_measurement(_m):
-        if stall.is_set() and not stalled.is_set():
-            stalled.set()
+        if stall.is_set() and not done.is_set():
             time.sleep(STALL_S)
             done.set()
 
@@ -54,16 +56,25 @@ def test_a_held_up_bus_thread_costs_late_cycles_not_missed_replies():
         bus.connect()
         bus.configure()
         assert bus.enable(10.0) is None, bus.core.trip
-        late_before = bus.stats.late
         stall.set()
         assert wait(done.is_set, 30.0)
         cycle = bus.core.cycle
         assert wait(lambda: bus.core.cycle > cycle + MAX_MISSED, 30.0)   # and on after it
-        assert bus.core.trip is None, bus.core.trip
-        assert bus.core.all_enabled
-        assert bus.stats.late > late_before
-        assert any(level == 'warn' and 'late: the bus thread was held up' in text
-                   for level, text in events), events
+        return bus.core.trip, events, all(d.model.state.name == 'OPERATION_ENABLED'
+                                          for d in sim.drives)
     finally:
         bus.shutdown()
         sim.stop()
+
+
+def test_a_held_up_reception_leaves_its_cycles_unjudged_and_is_named():
+    trip, events, enabled = held_up_reception(consumer_time=3 * STALL_S)
+    assert trip is None, trip
+    assert enabled                      # the heartbeats went on
+    assert any(level == 'warn' and text.startswith('reception behind the bus')
+               for level, text in events), events
+
+
+def test_a_reception_behind_for_the_consumer_time_trips_naming_it():
+    trip, _events, _enabled = held_up_reception(consumer_time=0.3)
+    assert trip is not None and trip.startswith('reception behind the bus'), trip

@@ -17,7 +17,8 @@ and independent of the machine's load:
   motor pushed past its position limit is held there;
 * bus silence: the bridge trips after watchdog.max_missed_cycles (6 ms at
   500 Hz) and the drives quick-stop on their own after
-  heartbeat.consumer_time (15 ms): both within 20 ms of the silence;
+  heartbeat.consumer_time (15 ms): both within 20 ms of the silence; cycles
+  the runner does not let it judge (its reception behind) count neither way;
 * a drive fault trips and is reported with its code; enabling is refused
   until recover, which resets the fault and enables again;
 * q from tensions or from a joint encoder agrees with the plant; tension zeroing;
@@ -169,6 +170,28 @@ def test_bus_silence_quick_stops_both_sides_within_20_ms():
     ls.cycle(3)
     assert all(s is S.QUICK_STOP_ACTIVE for s in ls.states())
     assert ls.core.enable() is not None                    # the trip holds until recover
+
+
+def test_unjudged_cycles_count_neither_as_missed_nor_as_answered():
+    ls = Lockstep()
+    ls.configure()
+    enabled(ls)
+    ls.cycle(20)
+    ls.drive_silent = True                 # the replies do not reach the bridge
+    ls.cycle(3 * ls.config.max_missed_cycles, judge=False)
+    assert ls.core.trip is None and ls.core.missed == 0
+    ls.drive_silent = False
+    ls.cycle(2)                            # answered: judged complete
+    ls.drive_silent = True
+    ls.cycle(2)                            # one silent cycle judged: missed 1
+    ls.cycle(2, judge=False)               # a streak is not broken by unjudged cycles
+    assert ls.core.missed == 1
+    cycles = 0
+    while not ls.core.trip:
+        ls.cycle()
+        cycles += 1
+    assert cycles == ls.config.max_missed_cycles - 1
+    assert 'bus silence' in ls.core.trip
 
 
 def test_drive_fault_reported_and_recovered_only_on_request():

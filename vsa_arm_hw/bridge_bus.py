@@ -1,9 +1,10 @@
 """The bridge's I/O around a BridgeCore: the drives' setup over SDO and the SYNC cycle.
 
 ``BridgeBus`` opens the bus (vsa_arm_hw.bus), sets the drives up at configure
-(NMT, checks, PDO mapping, zeroing, limits), and runs one bus thread that hands
-every received frame to the core and, once started, runs the SYNC cycle;
-``CycleStats`` counts cycles and SYNC -> replies latencies for the diagnostics.
+(NMT, checks, PDO mapping, zeroing, limits), runs the cycle thread at the
+SYNC rate and a reception thread that hands every received frame to the core;
+``CycleStats`` counts cycles and SYNC -> replies latencies for the diagnostics,
+``HoldUps`` names the threads' delays.
 """
 
 import collections
@@ -17,8 +18,8 @@ import can
 from can.interfaces.virtual import VirtualBus
 import canopen
 
-from vsa_arm_control.rates import INPUT_LATE_S
-from .bus import GatedNetwork, open_bus
+from .bus import GatedNetwork, open_bus, waiting_frames
+from .diagnostics import HoldUps
 
 
 class ConfigureError(RuntimeError):
@@ -28,22 +29,21 @@ class ConfigureError(RuntimeError):
 class BridgeBus:
     """The bridge's I/O around a BridgeCore: the drives' setup over SDO and the SYNC cycle.
 
-    One bus thread, from ``connect`` to ``shutdown``: every received frame ->
-    ``on_frame`` and, once ``start_cycle``, the cycle at ``rate``
-    (``before_cycle()``, ``begin_cycle``, sending). Before each cycle it reads
-    every frame already received, so replies are judged only once read: a host
-    that holds the thread up delays the SYNCs (late cycles and a warning; the
-    drives' heartbeat consumers judge that silence), but replies waiting unread
-    in the receive queue never count as missed (with a receive thread of its
-    own, scheduled apart from the cycle, they would). It holds ``lock`` around
-    the core; ``on_measurement(m)`` and ``on_event(level, text)`` are called
-    from it, outside the lock.
+    Threads: the cycle thread (``before_cycle()``, ``begin_cycle`` and sending,
+    at ``rate``; light, so a busy host still runs it on time) and the reception
+    thread, from ``connect`` (every received frame -> ``on_frame``). A cycle's
+    replies are judged only when the reception thread has read everything
+    received: while it is behind (frames waiting in the receive queue, or a
+    batch in hand) the cycle is not judged, since the replies may be among them,
+    and the delay is named in a warning; behind for the cycles of
+    ``heartbeat.consumer_time`` (the deadline the drives hold the bridge to;
+    counted in cycles sent, so a stall of the whole process adds none) it
+    trips. Both threads hold ``lock`` around the core; ``on_measurement(m)``
+    and ``on_event(level, text)`` are called from them, outside the lock.
     """
 
     SDO_TIMEOUT = 1.0
-    IDLE_WAIT_S = 0.01          # the bus thread's longest wait for a frame before the cycle
-    STALL_REPORT_S = INPUT_LATE_S    # a cycle this late is named in a warning ...
-    STALL_REPORT_EVERY_S = 1.0       # ... at most once a second
+    RECEIVE_WAIT_S = 0.05
 
     def __init__(self, config, on_measurement=None, on_event=None, before_cycle=None):
         from .bridge_core import BridgeCore
@@ -55,13 +55,14 @@ class BridgeBus:
         self.before_cycle = before_cycle or (lambda: None)
         self.network = None
         self.nodes = []
-        self._thread = None
+        self._thread = self._reader = None
         self._stop = threading.Event()
-        self._cycling = threading.Event()
         self.stats = CycleStats()
+        self.hold_ups = HoldUps(self.on_event)
         self._error_code_read = set()
-        self._stalls = []               # cycle delays [s] not yet reported
-        self._stall_reported_at = -math.inf
+        self._rx_busy = False           # the reception thread has frames in hand
+        self._pending = lambda: False   # frames waiting in the receive queue?
+        self._behind = 0                # cycles in a row not judged (the reception behind)
 
     # --- connect / configure ----------------------------------------------------------
 
@@ -69,7 +70,7 @@ class BridgeBus:
         from .od import drive_object_dictionary
         v, c = self.config.values, self.config
         bus = open_bus(v['bus.interface'], v['bus.channel'], v['bus.bitrate'], v['bus.port'])
-        self.network = GatedNetwork(bus, notifier=False)    # read by the bus thread
+        self.network = GatedNetwork(bus, notifier=False)    # read by our reception thread
         self._sender_stamps = isinstance(bus, VirtualBus)
         tension = None if c.tension_object is None else \
             (c.tension_object.index, c.tension_object.subindex)
@@ -82,9 +83,10 @@ class BridgeBus:
         for cob_id in self.core._by_cob:
             self.network.subscribe(cob_id, self._on_frame)
         self.network.connect()
+        self._pending = waiting_frames(bus)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name='bridge_bus', daemon=True)
-        self._thread.start()
+        self._reader = threading.Thread(target=self._read, name='bridge_rx', daemon=True)
+        self._reader.start()
 
     def configure(self, boot_timeout=2.0):
         """NMT reset, checks, PDO mapping, zeroing, limits, NMT start, first cycle.
@@ -188,76 +190,68 @@ class BridgeBus:
     def start_cycle(self):
         if sys.getswitchinterval() > 0.001:   # a GIL hand-over within the cycle's slack
             sys.setswitchinterval(0.0005)
-        self._cycling.set()
+        self._behind_limit = math.ceil(self.config.values['heartbeat.consumer_time'] /
+                                       self.config.period)
+        self._thread = threading.Thread(target=self._cycle_loop, name='bridge_cycle',
+                                         daemon=True)
+        self._thread.start()
 
     def stop_cycle(self):
-        """No more SYNCs after the cycle under way (the bus thread goes on reading)."""
-        self._cycling.clear()
-
-    def _stop_thread(self):
+        """Stop both threads (the cycle's and the reception's)."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-            self._thread = None
+        for attr in ('_thread', '_reader'):
+            if getattr(self, attr) is not None:
+                getattr(self, attr).join(2.0)
+                setattr(self, attr, None)
 
-    def _run(self):
-        """The bus thread (see the class docstring)."""
-        period = self.config.period
-        next_t = last = None
+    def _read(self):
+        """The reception thread: every frame to the subscribers (on_frame, SDO), in order."""
         while not self._stop.is_set():
-            if not self._cycling.is_set():
-                self._receive(self.IDLE_WAIT_S)
-                next_t = None
-                continue
+            first = self.network.receive(self.RECEIVE_WAIT_S, limit=1)
+            if first:
+                self._rx_busy = True
+                self.network.dispatch(first + self.network.receive(0.0))
+                self._rx_busy = False
+
+    def _cycle_loop(self):
+        period = self.config.period
+        next_t = last = time.monotonic()
+        while not self._stop.is_set():
             now = time.monotonic()
-            if next_t is None:
-                next_t = last = now
             if now < next_t:
-                self._receive(min(next_t - now, self.IDLE_WAIT_S))
+                time.sleep(next_t - now)
                 continue
-            self._receive(0.0)                 # what has come is read before it is judged
-            now = time.monotonic()
             if now - next_t > 0.5 * period:    # late: start again from now, never two
                 self.stats.late += 1           # SYNCs closer than half a period (the
-                self._note_stall(now - next_t, now)   # drives interpolate over the
-                next_t = now                   # interval)
+                self.hold_ups.note(HoldUps.LATE_CYCLE, now - next_t, now)
+                next_t = now                   # drives interpolate over the interval)
             if now - last < 0.5 * period:
                 next_t = last + 0.5 * period
                 continue
             last = now
-            self._cycle(now)
+            self.before_cycle()                # takes the commands waiting (cycle thread)
+            behind = self._rx_busy or self._pending()
+            caught_up = self._behind if self._behind and not behind else 0
+            self._behind = self._behind + 1 if behind else 0
+            with self.lock:
+                if self._behind >= self._behind_limit and not self.core.trip:
+                    self.core.halt(f'reception behind the bus for {self._behind} cycles '
+                                   '(frames waiting unread)')
+                frames = self.core.begin_cycle(now, time.time_ns(), judge=not behind)
+                events, self.core.events = self.core.events, []
+            if caught_up:
+                self.hold_ups.note(HoldUps.RECEPTION_BEHIND, caught_up * period, now)
+            self.stats.cycle(now)
+            for cob_id, data in frames:
+                try:
+                    self.network.send_message(cob_id, data)
+                except can.CanError as exc:
+                    self.stats.send_errors += 1
+                    if self.stats.send_errors in (1, 100, 10000):
+                        events.append(('error', f'CAN send failed ({exc})'))
+            self.hold_ups.flush(now)
+            self._report(events)
             next_t += period
-
-    def _receive(self, timeout):
-        self.network.dispatch(self.network.receive(timeout))
-
-    def _cycle(self, now):
-        self.before_cycle()                    # takes the commands waiting
-        with self.lock:
-            frames = self.core.begin_cycle(now, time.time_ns())
-            events, self.core.events = self.core.events, []
-        self.stats.cycle(now)
-        for cob_id, data in frames:
-            try:
-                self.network.send_message(cob_id, data)
-            except can.CanError as exc:
-                self.stats.send_errors += 1
-                if self.stats.send_errors in (1, 100, 10000):
-                    events.append(('error', f'CAN send failed ({exc})'))
-        self._report(events)
-
-    def _note_stall(self, late, now):
-        """A cycle ``late`` [s] behind its time: named in a warning (throttled), not a trip."""
-        if late < self.STALL_REPORT_S:
-            return
-        self._stalls.append(late)
-        if now - self._stall_reported_at >= self.STALL_REPORT_EVERY_S:
-            self._stall_reported_at = now
-            n, worst = len(self._stalls), max(self._stalls)
-            self._stalls = []
-            self.on_event('warn', f'SYNC cycle {worst:.3f} s late: the bus thread was held up '
-                          '(busy host?)' + (f', {n} such delays since the last report'
-                                            if n > 1 else ''))
 
     def _report(self, events, measurement=None):
         """Hand events and a measurement to the owner; its errors never stop the cycle."""
@@ -359,10 +353,9 @@ class BridgeBus:
     def shutdown(self, timeout=0.5):
         """Quick stop, wait for the drives to report it (bounded), stop, disconnect."""
         halted = True
-        if self._cycling.is_set():
+        if self._thread is not None:
             halted = self.disable(timeout)
-            self.stop_cycle()
-        self._stop_thread()
+        self.stop_cycle()
         if self.network is not None:
             self.network.disconnect()
             self.network = None

@@ -200,9 +200,11 @@ class BridgeCore:
 
     # --- the cycle ---------------------------------------------------------------------
 
-    def begin_cycle(self, now: float, stamp_ns: int):
-        """The frames of a new cycle [(cob_id, data)]: RPDOs, SYNC, heartbeat when due."""
-        if self.cycle:
+    def begin_cycle(self, now: float, stamp_ns: int, judge: bool = True):
+        """The frames of a new cycle [(cob_id, data)]: RPDOs, SYNC, heartbeat when due.
+        ``judge=False``: the last cycle's replies are not judged (the runner has not
+        read all that came: they may be among it); its missing ones count neither way."""
+        if self.cycle and judge:
             self._check_replies()
         goal = Goal.HALTED
         if self.resetting:

@@ -6,6 +6,7 @@ inside one process (tests), ``udp_multicast`` between processes on one
 machine (channel = a multicast group, ``port`` its UDP port; needs msgpack).
 """
 
+import select
 import struct
 import time
 
@@ -107,6 +108,19 @@ def open_bus(interface: str, channel: str, bitrate: int = 1_000_000, port: int =
     return can.Bus(**options)
 
 
+def waiting_frames(bus):
+    """A check whether frames wait unread in ``bus``'s receive queue (a socket with a
+    file descriptor, the virtual bus's queue; other interfaces: never known)."""
+    if isinstance(bus, VirtualBus):
+        return lambda: not bus.queue.empty()
+    try:
+        fd = bus.fileno()
+    except NotImplementedError:
+        return lambda: False
+    return lambda: bool(select.select([fd], [], [], 0)[0])
+
+
+
 def _enlarge_buffers(sock, size=8 << 20):
     """8 MB socket buffers for udp_multicast (python-can keeps the kernel's default
     ~200 kB): every process on the group receives every frame, and one not
@@ -159,11 +173,11 @@ class GatedNetwork(canopen.Network):
             raise RuntimeError('GatedNetwork(notifier=False) needs an open bus')
         return self
 
-    def receive(self, timeout):
-        """Every frame the bus holds now, waiting up to ``timeout`` [s] for the first
-        (python-can Messages, in order; [] if none came)."""
+    def receive(self, timeout, limit=RECEIVE_LIMIT):
+        """Every frame the bus holds now (at most ``limit``), waiting up to ``timeout``
+        [s] for the first (python-can Messages, in order; [] if none came)."""
         frames = []
-        while len(frames) < self.RECEIVE_LIMIT:
+        while len(frames) < limit:
             try:
                 msg = self.bus.recv(timeout if not frames else 0.0)
             except can.CanOperationError:

@@ -8,10 +8,12 @@ state, mode, error code 0x603F / last EMCY, NMT state from its heartbeat, age
 of its heartbeat, missed replies). The bridge's status is named by the node's
 fully qualified name (as every node of the suite reports, so the launcher
 judges it and shows its rate), each drive's ``<name>: <motor> drive``.
+``HoldUps`` turns the delays of the bridge's threads into throttled warnings.
 """
 
 import math
 
+from vsa_arm_control.rates import INPUT_LATE_S
 from . import cia402 as ds
 
 OK, WARN, ERROR = 0, 1, 2
@@ -83,3 +85,31 @@ def entries(core, stats, now, name='hardware_bridge'):
         text = values['state'] + (f', error {values["error_code"]}' if faulted else '')
         out.append((f'{name}: {d.motor} drive', lvl, text, values))
     return out
+
+
+class HoldUps:
+    """Delays of the bridge's threads of at least ``at_least`` s, named in a warning
+    at most every ``every`` s per kind (the worst since the last, with their count).
+    A kind is its text, with ``{:.3f}`` for the delay [s]."""
+
+    LATE_CYCLE = 'SYNC cycle {:.3f} s late: the cycle thread was held up (busy host?)'
+    RECEPTION_BEHIND = ('reception behind the bus for {:.3f} s of cycles: their replies '
+                        'were not judged (busy host?)')
+
+    def __init__(self, on_event, at_least=INPUT_LATE_S, every=1.0):
+        self.on_event, self.at_least, self.every = on_event, at_least, every
+        self._pending = {}              # kind -> delays [s] not yet named
+        self._named_at = {}
+
+    def note(self, kind, delay, now):
+        if delay >= self.at_least:
+            self._pending.setdefault(kind, []).append(delay)
+            self.flush(now)
+
+    def flush(self, now):
+        for kind, delays in self._pending.items():
+            if delays and now - self._named_at.get(kind, -math.inf) >= self.every:
+                self._named_at[kind] = now
+                self.on_event('warn', kind.format(max(delays)) + (
+                    f'; {len(delays)} such delays since the last' if len(delays) > 1 else ''))
+                delays.clear()
