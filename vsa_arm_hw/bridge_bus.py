@@ -2,11 +2,13 @@
 
 ``BridgeBus`` opens the bus (vsa_arm_hw.bus), sets the drives up at configure
 (NMT, checks, PDO mapping, zeroing, limits), runs the cycle thread at the
-SYNC rate and hands every received frame to the core; ``CycleStats`` counts
-cycles and SYNC -> replies latencies for the diagnostics.
+SYNC rate and a reception thread that hands every received frame to the core;
+``CycleStats`` counts cycles and SYNC -> replies latencies for the diagnostics,
+``HoldUps`` names the threads' delays.
 """
 
 import collections
+import math
 import sys
 import threading
 import time
@@ -16,7 +18,8 @@ import can
 from can.interfaces.virtual import VirtualBus
 import canopen
 
-from .bus import GatedNetwork, open_bus
+from .bus import GatedNetwork, open_bus, waiting_frames
+from .diagnostics import HoldUps
 
 
 class ConfigureError(RuntimeError):
@@ -27,12 +30,20 @@ class BridgeBus:
     """The bridge's I/O around a BridgeCore: the drives' setup over SDO and the SYNC cycle.
 
     Threads: the cycle thread (``before_cycle()``, ``begin_cycle`` and sending,
-    at ``rate``) and python-can's notifier (every received frame ->
-    ``on_frame``); both hold ``lock`` around the core. ``on_measurement(m)``
+    at ``rate``; light, so a busy host still runs it on time) and the reception
+    thread, from ``connect`` (every received frame -> ``on_frame``). A cycle's
+    replies are judged only when the reception thread has read everything
+    received: while it is behind (frames waiting in the receive queue, or a
+    batch in hand) the cycle is not judged, since the replies may be among them,
+    and the delay is named in a warning; behind for the cycles of
+    ``heartbeat.consumer_time`` (the deadline the drives hold the bridge to;
+    counted in cycles sent, so a stall of the whole process adds none) it
+    trips. Both threads hold ``lock`` around the core; ``on_measurement(m)``
     and ``on_event(level, text)`` are called from them, outside the lock.
     """
 
     SDO_TIMEOUT = 1.0
+    RECEIVE_WAIT_S = 0.05
 
     def __init__(self, config, on_measurement=None, on_event=None, before_cycle=None):
         from .bridge_core import BridgeCore
@@ -44,10 +55,14 @@ class BridgeBus:
         self.before_cycle = before_cycle or (lambda: None)
         self.network = None
         self.nodes = []
-        self._thread = None
+        self._thread = self._reader = None
         self._stop = threading.Event()
         self.stats = CycleStats()
+        self.hold_ups = HoldUps(self.on_event)
         self._error_code_read = set()
+        self._rx_busy = False           # the reception thread has frames in hand
+        self._pending = lambda: False   # frames waiting in the receive queue?
+        self._behind = 0                # cycles in a row not judged (the reception behind)
 
     # --- connect / configure ----------------------------------------------------------
 
@@ -55,7 +70,7 @@ class BridgeBus:
         from .od import drive_object_dictionary
         v, c = self.config.values, self.config
         bus = open_bus(v['bus.interface'], v['bus.channel'], v['bus.bitrate'], v['bus.port'])
-        self.network = GatedNetwork(bus)
+        self.network = GatedNetwork(bus, notifier=False)    # read by our reception thread
         self._sender_stamps = isinstance(bus, VirtualBus)
         tension = None if c.tension_object is None else \
             (c.tension_object.index, c.tension_object.subindex)
@@ -68,6 +83,10 @@ class BridgeBus:
         for cob_id in self.core._by_cob:
             self.network.subscribe(cob_id, self._on_frame)
         self.network.connect()
+        self._pending = waiting_frames(bus)
+        self._stop.clear()
+        self._reader = threading.Thread(target=self._read, name='bridge_rx', daemon=True)
+        self._reader.start()
 
     def configure(self, boot_timeout=2.0):
         """NMT reset, checks, PDO mapping, zeroing, limits, NMT start, first cycle.
@@ -171,16 +190,28 @@ class BridgeBus:
     def start_cycle(self):
         if sys.getswitchinterval() > 0.001:   # a GIL hand-over within the cycle's slack
             sys.setswitchinterval(0.0005)
-        self._stop.clear()
+        self._behind_limit = math.ceil(self.config.values['heartbeat.consumer_time'] /
+                                       self.config.period)
         self._thread = threading.Thread(target=self._cycle_loop, name='bridge_cycle',
                                          daemon=True)
         self._thread.start()
 
     def stop_cycle(self):
+        """Stop both threads (the cycle's and the reception's)."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-            self._thread = None
+        for attr in ('_thread', '_reader'):
+            if getattr(self, attr) is not None:
+                getattr(self, attr).join(2.0)
+                setattr(self, attr, None)
+
+    def _read(self):
+        """The reception thread: every frame to the subscribers (on_frame, SDO), in order."""
+        while not self._stop.is_set():
+            first = self.network.receive(self.RECEIVE_WAIT_S, limit=1)
+            if first:
+                self._rx_busy = True
+                self.network.dispatch(first + self.network.receive(0.0))
+                self._rx_busy = False
 
     def _cycle_loop(self):
         period = self.config.period
@@ -192,15 +223,24 @@ class BridgeBus:
                 continue
             if now - next_t > 0.5 * period:    # late: start again from now, never two
                 self.stats.late += 1           # SYNCs closer than half a period (the
+                self.hold_ups.note(HoldUps.LATE_CYCLE, now - next_t, now)
                 next_t = now                   # drives interpolate over the interval)
             if now - last < 0.5 * period:
                 next_t = last + 0.5 * period
                 continue
             last = now
             self.before_cycle()                # takes the commands waiting (cycle thread)
+            behind = self._rx_busy or self._pending()
+            caught_up = self._behind if self._behind and not behind else 0
+            self._behind = self._behind + 1 if behind else 0
             with self.lock:
-                frames = self.core.begin_cycle(now, time.time_ns())
+                if self._behind >= self._behind_limit and not self.core.trip:
+                    self.core.halt(f'reception behind the bus for {self._behind} cycles '
+                                   '(frames waiting unread)')
+                frames = self.core.begin_cycle(now, time.time_ns(), judge=not behind)
                 events, self.core.events = self.core.events, []
+            if caught_up:
+                self.hold_ups.note(HoldUps.RECEPTION_BEHIND, caught_up * period, now)
             self.stats.cycle(now)
             for cob_id, data in frames:
                 try:
@@ -209,6 +249,7 @@ class BridgeBus:
                     self.stats.send_errors += 1
                     if self.stats.send_errors in (1, 100, 10000):
                         events.append(('error', f'CAN send failed ({exc})'))
+            self.hold_ups.flush(now)
             self._report(events)
             next_t += period
 
@@ -314,7 +355,7 @@ class BridgeBus:
         halted = True
         if self._thread is not None:
             halted = self.disable(timeout)
-            self.stop_cycle()
+        self.stop_cycle()
         if self.network is not None:
             self.network.disconnect()
             self.network = None

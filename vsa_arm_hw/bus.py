@@ -6,6 +6,7 @@ inside one process (tests), ``udp_multicast`` between processes on one
 machine (channel = a multicast group, ``port`` its UDP port; needs msgpack).
 """
 
+import select
 import struct
 import time
 
@@ -63,13 +64,15 @@ class OwnFramesSkippedUdpBus(UdpMulticastBus):
         _enlarge_buffers(self._tx)
 
     def _recv_internal(self, timeout):
-        result = self._multicast.recv(timeout)
-        if not result:
-            return None, False
-        data, sender, timestamp = result
-        if sender[1] == self._tx_port:
-            return None, False          # our own: BusABC.recv goes on with the time left
-        try:
+        while True:
+            result = self._multicast.recv(timeout)
+            if not result:
+                return None, False          # BusABC.recv goes on with the time left
+            data, sender, timestamp = result
+            if sender[1] != self._tx_port:
+                break
+            timeout = 0.0                   # our own: skipped, and whatever is queued behind
+        try:                                # it is looked at now (recv(0) drains past it)
             return unpack_message(data, replace={'timestamp': timestamp}, check=True), False
         except Exception as exc:  # noqa: BLE001 - as python-can reports it
             raise can.CanOperationError('could not unpack received message') from exc
@@ -105,6 +108,19 @@ def open_bus(interface: str, channel: str, bitrate: int = 1_000_000, port: int =
     return can.Bus(**options)
 
 
+def waiting_frames(bus):
+    """A check whether frames wait unread in ``bus``'s receive queue (a socket with a
+    file descriptor, the virtual bus's queue; other interfaces: never known)."""
+    if isinstance(bus, VirtualBus):
+        return lambda: not bus.queue.empty()
+    try:
+        fd = bus.fileno()
+    except NotImplementedError:
+        return lambda: False
+    return lambda: bool(select.select([fd], [], [], 0)[0])
+
+
+
 def _enlarge_buffers(sock, size=8 << 20):
     """8 MB socket buffers for udp_multicast (python-can keeps the kernel's default
     ~200 kB): every process on the group receives every frame, and one not
@@ -130,16 +146,54 @@ class GatedNetwork(canopen.Network):
     a full transmit queue must cost the cycle a frame, not stall it. (On
     udp_multicast a receiver that stops reading fills the sender's socket buffer:
     measured here, blocking sends stalled the bridge's cycle for up to 170 ms.)
+
+    ``notifier=False``: ``connect()`` starts no python-can Notifier thread; the
+    owner reads the bus itself in the thread that judges what came (``receive``
+    then ``dispatch``), so that a watchdog never counts as missing a frame that
+    is waiting, unread, in the receive queue (two threads run when the host
+    lets them, not in step).
     """
 
     NOTIFIER_CYCLE = 0.05
     NOTIFIER_SHUTDOWN_TIMEOUT = 2.0
+    RECEIVE_LIMIT = 10000           # frames read at once at most (a flood still yields)
 
-    def __init__(self, bus=None, send_timeout=0.001):
+    def __init__(self, bus=None, send_timeout=0.001, notifier=True):
         super().__init__(bus)
         self.silent = False
         self.send_timeout = send_timeout
         self.send_dropped = 0           # frames not sent within send_timeout
+        self.notifier_thread = notifier
+        self.receive_errors = 0         # frames the interface could not read or unpack
+
+    def connect(self, *args, **kwargs):
+        if self.notifier_thread:
+            return super().connect(*args, **kwargs)
+        if self.bus is None:
+            raise RuntimeError('GatedNetwork(notifier=False) needs an open bus')
+        return self
+
+    def receive(self, timeout, limit=RECEIVE_LIMIT):
+        """Every frame the bus holds now (at most ``limit``), waiting up to ``timeout``
+        [s] for the first (python-can Messages, in order; [] if none came)."""
+        frames = []
+        while len(frames) < limit:
+            try:
+                msg = self.bus.recv(timeout if not frames else 0.0)
+            except can.CanOperationError:
+                self.receive_errors += 1
+                break
+            if msg is None:
+                break
+            frames.append(msg)
+        return frames
+
+    def dispatch(self, frames):
+        """Hand frames to the subscribers, as the Notifier would (each listener,
+        which for canopen skips error and remote frames and logs a callback's error)."""
+        for msg in frames:
+            for listener in self.listeners:
+                listener(msg)
 
     def send_message(self, can_id, data, remote=False):
         if self.silent:
