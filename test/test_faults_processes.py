@@ -30,6 +30,7 @@ the first).
 
 import contextlib
 import os
+import re
 from pathlib import Path
 import signal
 import subprocess
@@ -137,9 +138,11 @@ class Launched:
                 f'{self.arm.decoupler_status()}')
 
     def restarts(self, since=0):
-        """How many restarts the launcher logged from log offset ``since``."""
-        return sum(line.startswith('[vsa_arm_launch] ') and '; restart ' in line
-                   for line in self.log_text()[since:].splitlines())
+        """How many restarts the launcher logged from log offset ``since``. (A line is
+        not matched at its start: a dying child's unterminated last words, e.g.
+        nanobind's leak report, can share the file's line with the launcher's.)"""
+        return len(re.findall(r'\[vsa_arm_launch\] [^\n]*; restart \d+/',
+                              self.log_text()[since:]))
 
     @contextlib.contextmanager
     def log_shown_on_failure(self):
