@@ -34,7 +34,7 @@ from vsa_arm_hw.launch_specs import hardware_suite
 
 WAIT = 60.0    # s, bounds a failure only
 # The bridge's watchdogs stretched for a loaded shared machine (test/hw_suite.py): the
-# launcher's own tolerant 100 ms / 250 ms trip when this process or another starves it.
+# launcher's own tolerant 250 ms / 250 ms trip when this process or another starves it.
 CI_OPTIONS = [a for k, v in CI_TIMING.items() for a in ('--bridge-param', f'{k}:={v}')]
 
 

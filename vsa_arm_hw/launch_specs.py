@@ -20,7 +20,10 @@ service (``ros2 lifecycle set /vsa_arm/hardware_bridge activate``).
 
 With simulated drives both ends share the machine's CPU with the rest of the
 suite, so ``tolerant_timing`` (default on) relaxes the watchdogs from the
-rig's 6 ms / 15 ms to 100 ms / 250 ms; off, the rig's values apply.
+rig's 6 ms / 15 ms to 250 ms each way: the bridge's silence watchdog
+(125 missed cycles at 500 Hz) allows a host hiccup of the drives' process as
+long as the drives' heartbeat consumer allows one of the bridge's; off, the
+rig's values apply.
 """
 
 from vsa_arm_bringup.suite import NodeSpec, control_nodes
@@ -29,7 +32,7 @@ HARDWARE_PARAMS_FILE = 'hardware.yaml'
 BRIDGE = NodeSpec('hardware_bridge', 'vsa_arm_hw.hardware_bridge_node', 'HardwareBridgeNode')
 DRIVE_SIM = NodeSpec('drive_sim', 'vsa_arm_sim.drive_sim_node', 'DriveSimNode')
 SIMULATED_BUS = ('udp_multicast', '239.74.163.2', 43113)
-TOLERANT_TIMING = {'watchdog.max_missed_cycles': 50, 'heartbeat.consumer_time': 0.25}
+TOLERANT_TIMING = {'watchdog.max_missed_cycles': 125, 'heartbeat.consumer_time': 0.25}
 
 
 def simulated_bus(domain_id: int = 0):
