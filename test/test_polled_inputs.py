@@ -9,6 +9,8 @@ reliable and a best-effort publisher; depth 1 keeps only the newest sample; a
 poll takes at most the history's depth, even when more arrive meanwhile.
 """
 
+import contextlib
+
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
@@ -107,13 +109,20 @@ def test_latest_value_qos_matches_reliable_and_best_effort_publishers(reliabilit
         assert reader.polled_data == [[5.0]]
 
 
-def test_depth_one_keeps_only_the_newest_sample():
+@contextlib.contextmanager
+def depth_one_rig():
+    """(ros, reader with a depth-1 polled input, probe, its publisher, its echo), matched."""
     with RosHarness() as ros:
         reader = ros.add(Reader, depth=1)
         probe = ros.probe(namespace='/polled')
         pub = probe.publisher('polled', Float64MultiArray)
         echo = probe.listen('polled', Float64MultiArray)
         ros.wait_for_subscribers(pub, count=2)
+        yield ros, reader, probe, pub, echo
+
+
+def test_depth_one_keeps_only_the_newest_sample():
+    with depth_one_rig() as (ros, reader, probe, pub, echo):
         publish_and_wait_for_delivery(ros, probe, pub, [1.0, 2.0, 3.0], echo)
         assert reader.take_polled(reader.polled) == 1
         assert reader.polled_data == [[3.0]]
@@ -122,12 +131,7 @@ def test_depth_one_keeps_only_the_newest_sample():
 def test_a_poll_takes_at_most_the_depth_even_when_more_arrive_meanwhile():
     """A depth-1 input costs one take per poll: a sample that arrives while its
     callback runs waits for the next poll (an unbounded loop would take it too)."""
-    with RosHarness() as ros:
-        reader = ros.add(Reader, depth=1)
-        probe = ros.probe(namespace='/polled')
-        pub = probe.publisher('polled', Float64MultiArray)
-        echo = probe.listen('polled', Float64MultiArray)
-        ros.wait_for_subscribers(pub, count=2)
+    with depth_one_rig() as (ros, reader, probe, pub, echo):
         publish_and_wait_for_delivery(ros, probe, pub, [1.0], echo)
         arrived = []
 
