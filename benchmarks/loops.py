@@ -17,10 +17,14 @@ across repetitions by run.py: determinism).
 """
 
 import hashlib
+import json
 import math
 import os
+import signal
+import tempfile
 import time
 
+import callback_timing
 from harness import fmt, node_proc_argv, period_stats, raw_recorder, recorder, register, \
     summary_us
 from sensor_msgs.msg import JointState
@@ -68,13 +72,24 @@ def mirror_processes(layout, rate, lockstep_mode=False):
             for label, names in groups.items()}
 
 
-def start(ctx, graph, layout, rate, lockstep_mode=False, env=None, realtime=None):
+def timed_argv(argv, timing_dir):
+    """The same process under callback timing (node_proc.py timed, callback_timing.py)."""
+    if argv[1:3] == ['-m', 'vsa_arm_bringup.node_group']:
+        return node_proc_argv('timed', timing_dir, 'group', *argv[3:])
+    return node_proc_argv('timed', timing_dir, *argv[2:])     # node_proc.py MODE ...
+
+
+def start(ctx, graph, layout, rate, lockstep_mode=False, env=None, realtime=None,
+          timing_dir=None, params=None):
     """The graph's processes, started; ``realtime``: each under SCHED_FIFO at that
-    priority, as ``vsa_arm_launch --realtime`` runs them (needs root)."""
+    priority, as ``vsa_arm_launch --realtime`` runs them (needs root); ``timing_dir``:
+    each with its callbacks timed (snapshots written there)."""
     procs = ctx.children()
-    table = suite_processes(ctx, layout, rate, lockstep_mode) if graph == 'suite' else \
-        mirror_processes(layout, rate, lockstep_mode)
+    table = suite_processes(ctx, layout, rate, lockstep_mode, params) if graph == 'suite' \
+        else mirror_processes(layout, rate, lockstep_mode)
     for label, argv in table.items():
+        if timing_dir is not None:
+            argv = timed_argv(argv, timing_dir)
         proc = procs.start(label, argv, {'VSA_ARM_EXECUTOR': ctx.executor, **(env or {})})
         if realtime is not None:
             refused = set_realtime(proc.pid, realtime)
@@ -83,9 +98,38 @@ def start(ctx, graph, layout, rate, lockstep_mode=False, env=None, realtime=None
     return procs
 
 
-def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None, realtime=None):
-    """decoupler -> 4 PIDs -> joint_sim -> back, free-running (or its mirror)."""
-    procs = start(ctx, graph, layout, rate, env=env, realtime=realtime)
+def timing_snapshots(ros, procs, timing_dir):
+    """{label: snapshot} of every process (SIGUSR1, then spin until each has written)."""
+    before = set(os.listdir(timing_dir))
+    for proc in procs.procs.values():
+        os.kill(proc.pid, signal.SIGUSR1)
+    found = {}
+
+    def written():
+        for name in set(os.listdir(timing_dir)) - before:
+            if name.endswith('.json'):
+                found[int(name.split('-')[0])] = name
+        return len(found) == len(procs.procs)
+    if not ros.spin_until(written, 10.0):
+        raise RuntimeError(f'callback timing: no snapshot from some process ({timing_dir})')
+    by_pid = {p.pid: label for label, p in procs.procs.items()}
+    out = {}
+    for pid, name in found.items():
+        with open(os.path.join(timing_dir, name)) as f:
+            out[by_pid[pid]] = json.load(f)
+    return out
+
+
+def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None, realtime=None,
+         timing=False, params=None):
+    """decoupler -> 4 PIDs -> joint_sim -> back, free-running (or its mirror).
+
+    ``timing``: every callback's CPU timed too (callback_timing.py), which costs
+    CPU itself: these runs say where the CPU per cycle goes, the untimed ones
+    how much it is. ``params``: {node: {parameter: value}} over the params file."""
+    timing_dir = tempfile.mkdtemp(prefix='timing_', dir=ctx.log_dir) if timing else None
+    procs = start(ctx, graph, layout, rate, env=env, realtime=realtime, timing_dir=timing_dir,
+                  params=params)
     ros = ctx.ros()
     probe = ros.node('bench_probe')
     states = recorder(probe, JointState, 'motor_states')
@@ -105,11 +149,18 @@ def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None, realtime
             s = math.sin(2 * math.pi * 0.5 * (now - t0))
             setpoint.publish(joint_state(JOINTS, [0.4 + 0.2 * s, 0.1 - 0.1 * s]))
     probe.destroy_subscription(commands.subscription)   # it only proved the loop closed
+    if timing:
+        ros.spin_for(1.0, move)
+        first = timing_snapshots(ros, procs, timing_dir)
     usage = ros.measure(procs, ctx.duration, clear=[states], every=move,
-                        extra_pids={'probe (run.py)': os.getpid()})
+                        extra_pids={'probe (run.py)': os.getpid()},
+                        warm_up=0.0 if timing else 1.0)
+    last = timing_snapshots(ros, procs, timing_dir) if timing else None
     figures = period_stats([s[1] for s in states], rate)
     if 'error' in figures:
         raise RuntimeError(figures['error'])
+    if timing:
+        return timing_figures(figures, first, last, graph, layout)
     own = {k: v for k, v in usage.items() if not k.startswith('probe')}
     cpu = sum(v['cpu_core'] for v in own.values())
     figures.update(graph=graph, layout=layout, executor=ctx.executor, env=env or {},
@@ -127,6 +178,27 @@ def loop(ctx, graph='suite', layout='two', rate=LOOP_RATE_HZ, env=None, realtime
         ('RSS total', f'{fmt(figures["rss_total_mb"])} MB')] + [
         (f'  {name}', f'CPU {fmt(u["cpu_core"], 3)} core, RSS {fmt(u["rss_mb"])} MB')
         for name, u in usage.items()]
+    return figures
+
+
+def timing_figures(figures, first, last, graph, layout):
+    """Where the CPU per cycle goes, per process: callbacks (each one's self time) and
+    the main thread outside them (the executor and the middleware below it)."""
+    per_process = {}
+    for label in first:
+        cycles = (last[label]['t'] - first[label]['t']) * figures['rate_achieved_hz']
+        per_process[label] = callback_timing.window(first[label], last[label], cycles)
+    total = {key: sum(p[key] for p in per_process.values())
+             for key in ('main_us', 'callbacks_us', 'outside_us')}
+    figures.update(graph=graph, layout=layout, timing=per_process, **total)
+    rows = [('main threads per cycle', f'{fmt(total["main_us"])} us: callbacks '
+             f'{fmt(total["callbacks_us"])}, outside them {fmt(total["outside_us"])}')]
+    for label, p in per_process.items():
+        rows.append((f'  {label}', f'main {fmt(p["main_us"])} us, callbacks '
+                     f'{fmt(p["callbacks_us"])}, outside {fmt(p["outside_us"])}'))
+        rows += [(f'    {name}', f'{fmt(c["us"], 1)} us per cycle, {fmt(c["calls"], 2)} calls')
+                 for name, c in p['per_callback'].items() if c['us'] >= 0.5]
+    figures['table'] = rows
     return figures
 
 
@@ -255,6 +327,9 @@ register('loop_single', loop, layout='single')
 register('mirror_single', loop, graph='mirror', layout='single')
 register('loop_per_node', loop, quick=False, layout='per-node')
 register('mirror_per_node', loop, quick=False, graph='mirror', layout='per-node')
+register('callbacks_default', loop, timing=True)
+register('callbacks_mirror_default', loop, graph='mirror', timing=True)
+register('loop_default_numba', loop, quick=False, params={'joint_sim': {'use_numba': True}})
 register('loop_default_1000hz', loop, quick=False, rate=1000.0)
 register('mirror_default_1000hz', loop, quick=False, graph='mirror', rate=1000.0)
 register('lockstep_two', lockstep_run, quick=False, layout='two')

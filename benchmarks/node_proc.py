@@ -19,6 +19,9 @@ vsa_arm_bringup.suite.group_command.)
     node_proc.py relay IN OUT SUB_DEPTH PUB_DEPTH [raw] [best_effort] [--ros-args ...]
     node_proc.py chain N     # N bare relays in one process: chain/in -> ... -> chain/out
     node_proc.py bare        # one bare node publishing bench/bare at 100 Hz (start-up)
+    node_proc.py timed DIR group|MODE ARGS...   # callbacks timed (callback_timing.py)
+        group ARGS: a suite process (python -m vsa_arm_bringup.node_group ARGS);
+        MODE ARGS: one of the modes above
 
 Every mode spins through vsa_arm_control.ros_common.spin_nodes (the executor
 of VSA_ARM_EXECUTOR, the bounded spin_once loop, SIGINT/SIGTERM handling), so
@@ -180,7 +183,26 @@ def timed_sim(timing):
     return make
 
 
+def timed(argv):
+    """``timed DIR group|MODE ...``: run it with every callback timed (callback_timing)."""
+    import callback_timing
+    from vsa_arm_bringup import node_group
+    timer = callback_timing.install(argv[0])
+    original = spin_nodes
+
+    def timed_spin(factories, args=None, executor_kind=None):
+        return original([lambda context, f=f: timer.instrument(f(context=context))
+                         for f in factories], args=args, executor_kind=executor_kind)
+    node_group.spin_nodes = timed_spin
+    if argv[1] == 'group':
+        return node_group.main(argv[2:])
+    globals()['spin_nodes'] = timed_spin
+    return main(argv[1:])
+
+
 def main(argv):
+    if argv and argv[0] == 'timed':
+        return timed(argv[1:])
     ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
     argv = argv[:len(argv) - len(ros_args)]
     mode, rest = argv[0], argv[1:]

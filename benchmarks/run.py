@@ -66,6 +66,10 @@ PAIRS = [
      'on_time_fraction'),
     ('default launch, CPU total', 'loop_default', 'cpu_total_core', 'chain_1000hz',
      'cpu_total_core'),
+    ('default launch, CPU in callbacks per cycle (timed runs)', 'callbacks_default',
+     'callbacks_us', 'callbacks_mirror_default', 'callbacks_us'),
+    ('default launch, main threads outside callbacks per cycle (timed runs)',
+     'callbacks_default', 'outside_us', 'callbacks_mirror_default', 'outside_us'),
     ('default launch --realtime, on time', 'loop_default_realtime', 'on_time_fraction',
      'mirror_default_realtime', 'on_time_fraction'),
     ('default launch --realtime, CPU per cycle', 'loop_default_realtime', 'cpu_per_cycle_us',
@@ -151,7 +155,7 @@ def flatten(figures):
     node_p50_us), tables and per-process data left out."""
     out = {}
     for key, value in figures.items():
-        if key in ('table', 'processes', 'fingerprint', 'env'):
+        if key in ('table', 'processes', 'fingerprint', 'env', 'timing'):
             continue
         if isinstance(value, dict):
             out.update({f'{key}_{k}': v for k, v in flatten(value).items()})
