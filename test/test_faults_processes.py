@@ -57,6 +57,11 @@ FAULTS = ('SIGSTOP', 'SIGTERM', 'SIGKILL')   # a SIGKILLed node lingers on the g
 # while a process is stopped: (reader, the stale input it names)
 STALLED_AS = {'control': ('joint_sim', 'shoulder_m1'), 'plant': ('decoupler', 'joint_states')}
 ENDED_AS = {'SIGKILL': 'was killed by SIGKILL', 'SIGTERM': 'exited with code 0'}
+# The launcher's stall rule, longer than its 3 s default: a stopped process can freeze
+# its peer for 2 s and more (a Fast DDS shared-memory lock, docs/faults.md), which
+# delays the naming this test waits for before SIGCONT past the default.
+# test_supervise_policy.py and test_watch.py pin the rule itself.
+STALL_TIMEOUT_S = 10.0
 
 
 def launcher_name(process):
@@ -188,7 +193,8 @@ def launched():
         with log_path.open('ab') as log:
             proc = subprocess.Popen(
                 [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet',
-                 '--on-exit', 'restart', '--max-restarts', '20', '--discovery-wait', '0'],
+                 '--on-exit', 'restart', '--max-restarts', '20', '--discovery-wait', '0',
+                 '--stall-timeout', str(STALL_TIMEOUT_S)],
                 env=env, stdout=subprocess.DEVNULL, stderr=log)
         try:
             arm = stack.enter_context(ArmClient(domain_id=domain_id, timeout=WAIT))

@@ -24,7 +24,8 @@ and independent of the machine's load:
 * q from tensions or from a joint encoder agrees with the plant; tension zeroing;
 * every frame the bridge sent was accepted by the drives (nothing refused);
 * its /diagnostics report is named by the node's full name, so the launcher shows
-  its rate as the loop's and logs a late command at once.
+  its rate as the loop's and logs a late command at once; a late cycle of its own
+  warns in the report of its window only, the count since the start kept.
 """
 
 import math
@@ -271,3 +272,34 @@ def test_the_launcher_takes_the_bridges_report_as_the_loops_and_names_a_late_com
     assert loop_text(watch) == 'loop 500.0/500 Hz'
     lines = watch.warnings(0.0)
     assert len(lines) == 1 and lines[0].startswith('hardware_bridge: motor_setpoint late for')
+
+
+def test_a_late_cycle_warns_in_its_report_window_only():
+    from vsa_arm_hw.bridge_bus import CycleStats
+    from vsa_arm_hw.diagnostics import entries
+    ls = Lockstep()
+    ls.configure()
+    enabled(ls)
+    ls.core.set_setpoint(ls.t, {m: 0.0 for m in ('shoulder_m1', 'shoulder_m2', 'elbow_m1',
+                                                  'elbow_m2')})
+    ls.cycle(1)                                            # following a fresh setpoint
+    stats = CycleStats()
+    t = 10.0
+    for k in range(500):                                   # 1 s at 500 Hz, one of them late
+        stats.cycle(t)
+        if k == 250:
+            stats.late += 1
+        t += PERIOD
+    name, level, message, values = entries(ls.core, stats, ls.t)[0]
+    assert (level, values['late_cycles'], values['late_cycles_window']) == (1, '1', '1')
+    assert message.startswith('1 late cycle in the last 1.0 s')
+    assert float(values['rate_achieved_hz']) == pytest.approx(500.0)
+    stats.new_window()                                     # the periodic report's
+    for k in range(250):                                   # 1 s at 250 Hz, none late
+        t += 2 * PERIOD
+        stats.cycle(t)
+    name, level, message, values = entries(ls.core, stats, ls.t)[0]
+    assert (level, values['late_cycles'], values['late_cycles_window']) == (0, '1', '0')
+    assert message == 'position mode, following commands'
+    assert float(values['rate_achieved_hz']) == pytest.approx(250.0, rel=0.01)   # not 375
+    assert float(values['window_s']) == pytest.approx(1.0, rel=0.01)

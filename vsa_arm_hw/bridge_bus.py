@@ -363,7 +363,12 @@ class BridgeBus:
 
 
 class CycleStats:
-    """Cycle counts and SYNC -> all replies latencies (last 10 000) of the bridge."""
+    """Cycle counts and SYNC -> all replies latencies (last 10 000) of the bridge.
+
+    The counts run since the start; ``new_window()`` (each periodic report)
+    starts the window over which the report judges the rate and the late
+    cycles, so one late cycle warns in one report, not in every later one.
+    """
 
     def __init__(self):
         self.cycles = 0
@@ -373,6 +378,30 @@ class CycleStats:
         self.latencies = collections.deque(maxlen=10000)
         self.started = None
         self.last = None
+        self._window = (0, 0, None)      # cycles, late, last cycle's time at its start
+
+    def new_window(self):
+        self._window = (self.cycles, self.late, self.last)
+
+    @property
+    def window_late(self) -> int:
+        """Late cycles in this window."""
+        return self.late - self._window[1]
+
+    @property
+    def window_s(self) -> float:
+        """The window's length so far [s] (from its first cycle to the last)."""
+        start = self._window[2] if self._window[2] is not None else self.started
+        return (self.last or 0.0) - (start or 0.0)
+
+    @property
+    def window_rate(self) -> float:
+        """Cycles per second in this window [Hz] (since the start in the first one)."""
+        cycles0, _, start = self._window
+        if start is None:
+            return self.rate
+        span = (self.last or start) - start
+        return (self.cycles - cycles0) / span if span > 0 else 0.0
 
     def cycle(self, now):
         self.cycles += 1

@@ -2,7 +2,8 @@
 
 ``entries(core, stats, now, name)`` -> [(name, level, message, {key: value})] with
 level 0 OK, 1 WARN, 2 ERROR (diagnostic_msgs/DiagnosticStatus levels): one for
-the bridge (achieved rate, late and incomplete cycles, SYNC -> replies
+the bridge (achieved rate and late cycles over the report window, counts since
+the start, incomplete cycles, SYNC -> replies
 latency, trip, stale and late commands named, command ages) and one per drive (power
 state, mode, error code 0x603F / last EMCY, NMT state from its heartbeat, age
 of its heartbeat, missed replies). The bridge's status is named by the node's
@@ -36,7 +37,8 @@ def entries(core, stats, now, name='hardware_bridge'):
         at = d.setpoint_at if c.command_mode == 'position' else d.effort_at
         ages[d.motor] = now - at
     topic = 'motor_setpoint' if c.command_mode == 'position' else 'motor_command'
-    level = ERROR if core.trip else (WARN if holding or late or stats.late else OK)
+    late_cycles = stats.window_late
+    level = ERROR if core.trip else (WARN if holding or late or late_cycles else OK)
     if core.trip:
         message = f'halted: {core.trip} (call ~/recover)'
     elif not core.enabled:
@@ -46,16 +48,20 @@ def entries(core, stats, now, name='hardware_bridge'):
     elif late:
         message = f'{topic} late for {late}: ' + ', '.join(
             f'{m} {ages[m]:.3f} s old' for m in late)
+    elif late_cycles:
+        message = (f'{late_cycles} late cycle{"s" if late_cycles > 1 else ""} in the last '
+                   f'{stats.window_s:.1f} s (the bridge\'s cycle thread held up)')
     else:
         message = f'{c.command_mode} mode, following commands'
     bridge = {
         'command_mode': c.command_mode,
         'rate_nominal_hz': f'{c.rate:g}',
-        'rate_achieved_hz': f'{stats.rate:.1f}',
-        'window_s': f'{(stats.last or 0.0) - (stats.started or 0.0):.3f}',   # the rate's window
+        'rate_achieved_hz': f'{stats.window_rate:.1f}',
+        'window_s': f'{stats.window_s:.3f}',     # the rate's and late_cycles_window's
         'cycles': str(stats.cycles),
         'cycles_with_every_reply': str(stats.complete),
         'late_cycles': str(stats.late),
+        'late_cycles_window': str(late_cycles),
         'incomplete_cycles': str(core.missed_total),
         'sync_to_replies_p50_us': f'{_percentile(lat, 50) * 1e6:.0f}',
         'sync_to_replies_p99_us': f'{_percentile(lat, 99) * 1e6:.0f}',

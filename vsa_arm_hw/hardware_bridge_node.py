@@ -199,7 +199,7 @@ class BridgeReports:
     def __init__(self, node):
         self.node = node
         self.publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        node.create_timer(1.0, self.publish)
+        node.create_timer(1.0, lambda: self.publish(new_window=True))
         self._last = 0.0
         self._events = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._log_events, daemon=True,
@@ -227,7 +227,9 @@ class BridgeReports:
             if level != 'info' and time.monotonic() - self._last > 0.1:
                 self.publish()
 
-    def publish(self):
+    def publish(self, new_window=False):
+        """One report now; the periodic one (``new_window``) also starts the window over
+        which the next judges the rate and the late cycles (CycleStats.new_window)."""
         self._last = time.monotonic()
         node, bus = self.node, self.node.bus
         if bus is None:
@@ -236,6 +238,8 @@ class BridgeReports:
             with bus.lock:
                 rows = entries(bus.core, bus.stats, time.monotonic(),
                                node.get_fully_qualified_name())
+                if new_window:
+                    bus.stats.new_window()
         self.publisher.publish(diagnostic_array(rows, node.get_clock().now().to_msg()))
 
 
