@@ -8,17 +8,26 @@ the PIDs the plant's time (time_source), any other node use_sim_time,
 keeping each node's own parameters; a group's command
 runs node_group with one --node per spec, the namespace remap and the
 params files in order (hold on request); node_group refuses a malformed
-entry and exits 0 without starting ROS when its hold is called off.
+entry and exits 0 without starting ROS when its hold is called off; a
+process of the whole suite stopped by SIGINT once the arm is held exits 0
+with no leak report of an extension module (its nodes are gone before the
+interpreter ends).
 """
 
+import os
+import signal
 import subprocess
 import sys
+import tempfile
+import time
 
 import pytest
 
 from vsa_arm_bringup.node_group import node_classes
 from vsa_arm_bringup.suite import NodeSpec, SIM_TIME, group_command, lockstep, \
     process_groups, suite
+from vsa_arm_bringup.testing import reserved_domain
+from vsa_arm_control.config import find_params_file
 from vsa_arm_control.model import MOTORS
 
 
@@ -66,3 +75,23 @@ def test_node_group_entries_and_a_called_off_hold():
     argv = group_command(process_groups()['plant'], '/arm', [], hold=True)
     done = subprocess.run(argv, input=b'', capture_output=True, timeout=60)
     assert done.returncode == 0 and b'joint_sim' not in done.stderr   # no node ever started
+
+
+def test_a_stopped_suite_process_leaves_no_leak_report():
+    argv = group_command(suite(), '/vsa_arm', [str(find_params_file())])
+    with reserved_domain() as domain_id, tempfile.TemporaryFile() as log:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 60.0        # bounds a failure only
+            while b'holding measured q' not in (log.seek(0) or log.read()):
+                assert proc.poll() is None and time.monotonic() < deadline
+                time.sleep(0.05)
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=30) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        log.seek(0)
+        text = log.read().decode(errors='replace')
+    assert 'leaked' not in text, text[-2000:]

@@ -105,6 +105,12 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+        # The nodes go while the interpreter still runs: frozen, they would outlive
+        # the extension modules (nanobind then reports ruckig's objects leaked).
+        nodes.clear()
+        executor = node = None
+        gc.unfreeze()
+        gc.collect()
 
 
 # --- parameters --------------------------------------------------------------
