@@ -340,3 +340,7 @@ for _tag, _env in (('shm', {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}),
                    ('no_intraprocess', {'FASTRTPS_DEFAULT_PROFILES_FILE':
                                         os.path.join(_XML, 'no_intraprocess.xml')})):
     register(f'loop_default_{_tag}', loop, quick=False, env=_env)
+# Localhost over UDP only (VSA_ARM_TRANSPORT=udp: no shared memory), and its mirror
+register('loop_default_localhost_udp', loop, quick=False, env={'VSA_ARM_TRANSPORT': 'udp'})
+register('mirror_default_localhost_udp', loop, quick=False, graph='mirror',
+         env={'VSA_ARM_TRANSPORT': 'udp'})

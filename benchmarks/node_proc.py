@@ -43,6 +43,7 @@ from vsa_arm_control.model import JOINTS, MOTORS
 from vsa_arm_control.ros_common import clock_ns, latest_value_qos, read_joint_state, \
     spin_nodes, stamp_parts
 from vsa_arm_control.wire import JointStateEncoder
+from vsa_arm_bringup.environment import default_discovery_range
 from vsa_arm_bringup.suite import suite
 
 
@@ -201,6 +202,7 @@ def timed(argv):
 
 
 def main(argv):
+    default_discovery_range()       # the suite's own processes do the same (node_group)
     if argv and argv[0] == 'timed':
         return timed(argv[1:])
     ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []

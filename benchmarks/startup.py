@@ -121,12 +121,13 @@ def startup(ctx):
     return out
 
 
-def starvation_cli(ctx, every=3.0):
-    """The default launch holding a pose while Python CLIs start every ``every`` s."""
+def starvation_cli(ctx, every=3.0, env=None):
+    """The default launch holding a pose while Python CLIs start every ``every`` s
+    (``env``: the launcher's environment on top; the CLIs get run.py's)."""
     seconds = 12.0 if ctx.quick else 30.0
     procs = ctx.children()
     procs.start('launch', [os.path.join(BIN, 'vsa_arm_launch'), '--quiet'],
-                {'VSA_ARM_EXECUTOR': ctx.executor})
+                {'VSA_ARM_EXECUTOR': ctx.executor, **(env or {})})
     ros = ctx.ros()
     probe = ros.node('bench_probe')
     rows = raw_recorder(probe, JointState, 'motor_states', depth=5000)
@@ -178,3 +179,5 @@ def starvation_cli(ctx, every=3.0):
 
 register('startup', startup)
 register('starvation_cli', starvation_cli)
+register('starvation_cli_localhost_udp', starvation_cli, quick=False,
+         env={'VSA_ARM_TRANSPORT': 'udp'})

@@ -11,7 +11,8 @@ params files in order (hold on request); node_group refuses a malformed
 entry and exits 0 without starting ROS when its hold is called off; a
 process of the whole suite stopped by SIGINT once the arm is held exits 0
 with no leak report of an extension module (its nodes are gone before the
-interpreter ends).
+interpreter ends); with VSA_ARM_TRANSPORT=udp such a process maps no Fast DDS
+shared memory and a client of this run (localhost, shared memory) reaches it.
 """
 
 import os
@@ -95,3 +96,23 @@ def test_a_stopped_suite_process_leaves_no_leak_report():
         log.seek(0)
         text = log.read().decode(errors='replace')
     assert 'leaked' not in text, text[-2000:]
+
+
+def test_a_suite_process_over_udp_maps_no_shared_memory_and_is_reached():
+    from vsa_arm_bringup.client import ArmClient
+    argv = group_command(suite(), '/vsa_arm', [str(find_params_file())])
+    with reserved_domain() as domain_id, tempfile.TemporaryFile() as log:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), VSA_ARM_TRANSPORT='udp')
+        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            with ArmClient(domain_id=domain_id, timeout=60.0) as arm:
+                arm.wait_until_ready()
+                assert arm.positions() is not None
+            with open(f'/proc/{proc.pid}/maps') as f:
+                mapped = f.read()
+            assert '/dev/shm/fastrtps' not in mapped
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=30) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()

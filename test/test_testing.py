@@ -7,7 +7,9 @@ id; nested reservations differ; this run's exported ROS_DOMAIN_ID
 and a harness' domain are reserved and differ; importing the bringup modules
 changes no environment variable; an unset or empty
 ROS_AUTOMATIC_DISCOVERY_RANGE becomes LOCALHOST, a chosen range or the legacy
-ROS_LOCALHOST_ONLY is left alone.
+ROS_LOCALHOST_ONLY is left alone; with VSA_ARM_TRANSPORT=udp localhost
+becomes SYSTEM_DEFAULT with the package's UDP-only profile, unless the user
+chose another range, a profile of their own or another RMW.
 """
 
 import os
@@ -18,7 +20,7 @@ import sys
 from domain_coordinator.impl import PORT_BASE
 import pytest
 
-from vsa_arm_bringup.environment import default_discovery_range
+from vsa_arm_bringup.environment import default_discovery_range, describe
 from vsa_arm_bringup.testing import RosHarness, reserved_domain
 
 OTHER_RUN = """
@@ -87,6 +89,29 @@ def test_discovery_range_default(environ, expected):
     environ = dict(environ)
     default_discovery_range(environ)
     assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
+
+
+@pytest.mark.parametrize('environ, expected', [
+    ({}, 'SYSTEM_DEFAULT'),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}, 'SYSTEM_DEFAULT'),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, 'SUBNET'),
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml'}, 'LOCALHOST'),
+    ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, 'LOCALHOST'),
+])
+def test_localhost_over_udp_on_request(environ, expected):
+    environ = dict(environ, VSA_ARM_TRANSPORT='udp')
+    mine = environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    default_discovery_range(environ)
+    assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
+    profile = environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    if expected == 'SYSTEM_DEFAULT':
+        assert profile.endswith('fastdds_localhost_udp.xml') and os.path.isfile(profile)
+        assert describe(environ).endswith('discovery range LOCALHOST (UDP only)')
+        text = open(profile).read()
+        assert '<useBuiltinTransports>false</useBuiltinTransports>' in text
+        assert '<address>127.0.0.1</address>' in text
+    else:
+        assert profile == mine
 
 
 def test_an_os_error_in_the_body_propagates_and_releases_the_domain():

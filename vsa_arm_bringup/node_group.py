@@ -24,6 +24,8 @@ import sys
 
 from vsa_arm_control.ros_common import spin_nodes
 
+from .environment import default_discovery_range
+
 
 def node_classes(entries):
     """[(name, Node subclass)] from 'NAME=MODULE:CLASS' entries (imports the modules)."""
@@ -52,6 +54,7 @@ def main(argv=None):
             return 0                              # the launcher called it off
     except KeyboardInterrupt:
         return 0
+    default_discovery_range()       # as the launcher's, when started alone
     spin_nodes([lambda context, n=name, c=cls: c(node_name=n, context=context)
                 for name, cls in classes], args=argv[split:] or None)
     return 0

@@ -15,8 +15,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, \
-    SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -27,6 +26,7 @@ from .wire import JointStateData, UnsupportedEncapsulation, decode_joint_state
 EXECUTOR_ENV = 'VSA_ARM_EXECUTOR'
 
 # --- executors and main() ----------------------------------------------------
+
 
 def make_executor(context=None, kind=None):
     """The executor the suite runs on.

@@ -1,0 +1,32 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- Localhost-only discovery and data over UDPv4 only, no shared memory (VSA_ARM_TRANSPORT=udp,
+     vsa_arm_bringup.environment). Fast DDS's shared-memory transport does its port checks and
+     port locks in the publishing thread, which in rclpy is the loop's: a participant starting
+     or a process stopped on the machine can freeze a suite process for 0.3 s and more. Under
+     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps keeps shared memory whatever a profile
+     says, so this profile goes with SYSTEM_DEFAULT and does the localhost part itself: the
+     interface whitelist, the initial peer, no multicast. -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>vsa_arm_localhost_udp</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+      <maxInitialPeersRange>32</maxInitialPeersRange>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="vsa_arm_localhost_udp" is_default_profile="true">
+    <rtps>
+      <userTransports><transport_id>vsa_arm_localhost_udp</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <initialPeersList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </initialPeersList>
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
