@@ -15,6 +15,7 @@ interpreter ends); with VSA_ARM_TRANSPORT=udp such a process maps no Fast DDS
 shared memory and a client of this run (localhost, shared memory) reaches it.
 """
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -78,21 +79,29 @@ def test_node_group_entries_and_a_called_off_hold():
     assert done.returncode == 0 and b'joint_sim' not in done.stderr   # no node ever started
 
 
-def test_a_stopped_suite_process_leaves_no_leak_report():
+@contextlib.contextmanager
+def suite_process(**env):
+    """The whole suite in one process (node_group) on a reserved domain, ``env`` on
+    top: (its Popen, its log file, the domain id); killed if a test leaves it running."""
     argv = group_command(suite(), '/vsa_arm', [str(find_params_file())])
     with reserved_domain() as domain_id, tempfile.TemporaryFile() as log:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(argv, env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **env),
+                                stdout=log, stderr=subprocess.STDOUT)
         try:
-            deadline = time.monotonic() + 60.0        # bounds a failure only
-            while b'holding measured q' not in (log.seek(0) or log.read()):
-                assert proc.poll() is None and time.monotonic() < deadline
-                time.sleep(0.05)
-            proc.send_signal(signal.SIGINT)
-            assert proc.wait(timeout=30) == 0
+            yield proc, log, domain_id
         finally:
             if proc.poll() is None:
                 proc.kill()
+
+
+def test_a_stopped_suite_process_leaves_no_leak_report():
+    with suite_process() as (proc, log, _):
+        deadline = time.monotonic() + 60.0        # bounds a failure only
+        while b'holding measured q' not in (log.seek(0) or log.read()):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
         log.seek(0)
         text = log.read().decode(errors='replace')
     assert 'leaked' not in text, text[-2000:]
@@ -100,19 +109,12 @@ def test_a_stopped_suite_process_leaves_no_leak_report():
 
 def test_a_suite_process_over_udp_maps_no_shared_memory_and_is_reached():
     from vsa_arm_bringup.client import ArmClient
-    argv = group_command(suite(), '/vsa_arm', [str(find_params_file())])
-    with reserved_domain() as domain_id, tempfile.TemporaryFile() as log:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), VSA_ARM_TRANSPORT='udp')
-        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
-        try:
-            with ArmClient(domain_id=domain_id, timeout=60.0) as arm:
-                arm.wait_until_ready()
-                assert arm.positions() is not None
-            with open(f'/proc/{proc.pid}/maps') as f:
-                mapped = f.read()
-            assert '/dev/shm/fastrtps' not in mapped
-            proc.send_signal(signal.SIGINT)
-            assert proc.wait(timeout=30) == 0
-        finally:
-            if proc.poll() is None:
-                proc.kill()
+    with suite_process(VSA_ARM_TRANSPORT='udp') as (proc, _, domain_id):
+        with ArmClient(domain_id=domain_id, timeout=60.0) as arm:
+            arm.wait_until_ready()
+            assert arm.positions() is not None
+        with open(f'/proc/{proc.pid}/maps') as f:
+            mapped = f.read()
+        assert '/dev/shm/fastrtps' not in mapped
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
