@@ -94,7 +94,8 @@ def cycle_figures(frames):
 
 
 def bridge_udp(ctx, rate=500):
-    """hardware_bridge + drive_sim at 500 Hz over udp_multicast: replies, latency, CPU, reactions."""
+    """hardware_bridge + drive_sim at 500 Hz over udp_multicast: replies, latency, CPU,
+    reactions."""
     from harness import CpuWindow, params_files
     from vsa_arm_control.config import NAMESPACE, find_params_file
     from vsa_arm_hw.launch_specs import hardware_suite

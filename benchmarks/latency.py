@@ -19,6 +19,7 @@ from vsa_arm_control.ros_common import joint_state
 
 SPECS = {s.name: s for s in suite()}
 
+
 def latency_pid(ctx, executor=None):
     """motor_states -> motor_command of one motor_pid vs a bare relay, both fed the
     same motor_states messages at the loop rate, each in its own process. A third process,
@@ -167,5 +168,3 @@ def latency_decoupler(ctx, executor=None, update_on_setpoint=True):
 register('latency_pid', latency_pid)
 register('latency_decoupler', latency_decoupler)
 register('latency_decoupler_timer_only', latency_decoupler, update_on_setpoint=False)
-
-

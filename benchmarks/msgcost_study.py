@@ -137,7 +137,7 @@ def matrix(reps, duration, output):
     mes = ((0, 1), (4, 1), (1, 4))
     configs = [(m, e, 'polled', 'two', t) for t in ('default', 'SHM', 'UDPv4') for m, e in mes]
     configs += [(m, e, sm, lay, 'default') for lay, sm in (('one', 'polled'), ('two', 'callback'),
-                                                          ('one', 'callback')) for m, e in mes]
+                                                           ('one', 'callback')) for m, e in mes]
     results = []
     domain = 201
     for rep in range(reps):
@@ -158,7 +158,8 @@ def summarize(results):
     for r in results:
         by.setdefault((r['layout'], r.get('transport', 'default'), r['sub_mode'], r['m'], r['e']),
                       []).append(r)
-    print('\nlayout transport sub  M x E   CPU total  (pub / sub) [core]    extra vs M=0 per message [us]')
+    print('\nlayout transport sub  M x E   CPU total  (pub / sub) [core]    '
+          'extra vs M=0 per message [us]')
     for (lay, t, sm, m, e), rs in sorted(by.items()):
         base = by.get((lay, t, sm, 0, 1))
         cpu = statistics.median(r['cpu_total'] for r in rs)

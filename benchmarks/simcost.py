@@ -67,7 +67,7 @@ def sim_node(ctx, numba):
             'step_share_of_node_cpu': step_core / usage['cpu_core'],
             'table': [('stepper', 'numba' if timing['jit'] else 'plain Python'),
                       ('node CPU', f'{fmt(usage["cpu_core"], 3)} core, '
-                                            f'RSS {fmt(usage["rss_mb"])} MB'),
+                       f'RSS {fmt(usage["rss_mb"])} MB'),
                       ('RK4 step / whole step callback',
                        f'{fmt(step_us, 1)} / {fmt(callback_us, 1)} us'),
                       ('sim share of node CPU', f'{100 * step_core / usage["cpu_core"]:.1f} %')]}
@@ -118,8 +118,6 @@ def pure_costs(ctx):
                        f'{fmt(wire["rclpy_deserialize_us"], 1)} us'),
                       ('motor_states out: wire / rclpy', f'{fmt(wire["wire_encode_us"], 1)} / '
                        f'{fmt(wire["rclpy_build_serialize_us"], 1)} us')]}
-
-
 
 
 @benchmark('pure_loop')

@@ -199,8 +199,8 @@ SETS = {
             ('multi', 'xml_shm', {'FASTRTPS_DEFAULT_PROFILES_FILE': xml('shm_only.xml')}))],
     'compact': [dict(graph='chain', layout='single', rate=1000)] + [
         dict(graph=g, layout=lay, rate=r) for g, r in (('suite', 1000), ('mirror', 1000),
-                                                      ('pid4', 1000), ('suite', 500),
-                                                      ('pid4', 500))
+                                                       ('pid4', 1000), ('suite', 500),
+                                                       ('pid4', 500))
         for lay in ('multi', 'two', 'single')],
     'pid4': [dict(graph='chain', layout='single', rate=1000)] + [
         dict(graph=g, layout=lay, rate=r) for r in (1000, 500)
@@ -210,7 +210,7 @@ SETS = {
 
 def label(cfg):
     return f'{cfg["graph"]}/{cfg["layout"]}/{cfg["rate"]}' + (f'/{cfg["tag"]}'
-                                                            if cfg.get('tag') else '')
+                                                              if cfg.get('tag') else '')
 
 
 def matrix(name, reps, duration, output, only=None):

@@ -1,13 +1,12 @@
 """The suite on simulated drives in one process (test helper): decoupler, the PIDs in effort
 mode, hardware_bridge and drive_sim on a private virtual CAN bus, from vsa_arm_hw.launch_specs.
 
-Timing thresholds are the launcher's tolerant ones stretched further for a loaded,
-shared 2-core CI machine (a 2 s watchdog, a 3 s heartbeat consumer, torques for states up to
-50 ms old, a 1 rad / 0.5 s following error window): a starved test process delays the decoupler's damping loop
-and the drives' SYNCs by tens to hundreds of ms, which the rig's values (6 ms, 15 ms,
-0.2 rad / 50 ms) would rightly trip on. These tests pin behaviour; the rig's values
-are pinned in bus time by test_hw_bridge_core.py and measured by
-benchmarks/bench_bridge.py.
+Timing thresholds are the launcher's tolerant ones stretched further for a loaded, shared
+2-core CI machine (a 2 s watchdog, a 3 s heartbeat consumer, torques for states up to 50 ms
+old, a 1 rad / 0.5 s following error window): a starved test process delays the decoupler's
+damping loop and the drives' SYNCs by tens to hundreds of ms, which the rig's values (6 ms,
+15 ms, 0.2 rad / 50 ms) would rightly trip on. These tests pin behaviour; the rig's values
+are pinned in bus time by test_hw_bridge_core.py and measured by benchmarks/bench_bridge.py.
 """
 
 from dataclasses import replace
@@ -47,7 +46,7 @@ class HardwareSuite(RosHarness):
                 params.update(bus, **(drive_sim or {}))
             spec = replace(spec, parameters=params)
             self.suite_nodes[spec.name] = self.add(lambda context, s=spec: s.create(context,
-                                                                              '/vsa_arm'))
+                                                                                    '/vsa_arm'))
         self.bridge = self.suite_nodes['hardware_bridge']
         self.drive_sim = self.suite_nodes['drive_sim']
         self.watch = self.probe(name='hw_probe')
@@ -105,5 +104,5 @@ class HardwareSuite(RosHarness):
                 name = s.name.rsplit('/', 1)[-1]
                 if name.startswith('hardware_bridge'):
                     out[name] = (s.level[0] if isinstance(s.level, bytes) else s.level,
-                                   s.message, {kv.key: kv.value for kv in s.values})
+                                 s.message, {kv.key: kv.value for kv in s.values})
         return out

@@ -134,7 +134,7 @@ def test_retract_plans_the_reference_back_along_the_push_and_softens():
 @pytest.mark.parametrize('stiffness', ce.STIFFNESS)
 @pytest.mark.parametrize('start', ce.STARTS_DEG)
 def test_fig14_collision_is_detected_within_10_ms_and_the_reflex_lowers_the_push(stiffness,
-                                                                              start):
+                                                                                 start):
     without, soft, back = (ce.run(stiffness, start, r) for r in ('none', 'soften', 'retract'))
     print(f'\nK {stiffness:g} N m/rad, start {start:g} deg: contact at {soft.contact_time:.3f} s,'
           f' detected {1e3 * soft.detection_delay:.0f} ms after; first strike '

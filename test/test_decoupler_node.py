@@ -273,6 +273,7 @@ def test_diagnostics_report_the_rate_and_name_stale_joint_states(ros):
     bench = Bench(ros, overrides=overrides({'joint_states_timeout': 0.05}))
     bench.probe.listen('/diagnostics', DiagnosticArray)
     # one state only: it goes stale after 50 ms, and the node says so (ERROR, named)
+
     def stale():
         return [s for s in statuses(bench.probe, NODE) if s.level == DiagnosticStatus.ERROR]
     found = ros.spin_until(stale, timeout=10.0)

@@ -21,6 +21,7 @@ import uuid
 import canopen
 import pytest
 
+from polling import wait_for
 from vsa_arm_hw import cia402 as ds
 from vsa_arm_hw import pdo
 from vsa_arm_hw.bus import GatedNetwork, open_bus
@@ -29,16 +30,6 @@ from vsa_arm_sim.drive_sim import DriveSimConfig, DriveSimulator, default_wiring
 
 LAYOUT = pdo.drive_layout(pdo.tension_entry(0x2200))
 HOST = 100
-
-
-def wait_for(predicate, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.002)
-    return predicate()
 
 
 class Master:

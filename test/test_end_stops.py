@@ -162,7 +162,7 @@ def test_stop_frequency_uses_the_smallest_effective_inertia():
     assert stop_frequency_steps(P, k, h) == pytest.approx(
         (math.sqrt(k[0] / m_shoulder) * h, math.sqrt(k[1] / m_elbow) * h), rel=1e-6)
     assert stop_frequency_steps(P, STOPS.stiffness, 1e-3) == pytest.approx((0.52, 0.67),
-                                                                            abs=0.01)
+                                                                           abs=0.01)
 
 
 @pytest.mark.parametrize('stops, field', [

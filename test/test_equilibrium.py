@@ -144,7 +144,8 @@ def test_stiffness_of_motors_is_eq12_clipped():
 def test_joint_springs_equal_the_module_functions_to_the_last_bit():
     """JointSprings (the control loop's form) gives exactly what the functions give."""
     rng = random.Random(5)
-    params = (P, model.with_overrides(P, {'spring.a': 3.9e4, 'actuator.joint_pulley_radius': 0.035}))
+    params = (P, model.with_overrides(P, {'spring.a': 3.9e4,
+                                          'actuator.joint_pulley_radius': 0.035}))
     for p in params:
         for dl_min, dl_max in ((0.0, None), (min_stretch(p, 3.0), 0.05)):
             springs = JointSprings(p, dl_min, dl_max)

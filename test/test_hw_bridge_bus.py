@@ -14,6 +14,7 @@ import threading
 import time
 import uuid
 
+from polling import wait_for
 from vsa_arm_hw.bridge_bus import BridgeBus
 from vsa_arm_hw.bus import open_bus
 from vsa_arm_hw.params import bridge_config, default_values
@@ -21,15 +22,6 @@ from vsa_arm_sim.drive_sim import DriveSimConfig, DriveSimulator, default_wiring
 
 STALL_S = 1.0
 MAX_MISSED = 100           # 0.2 s at 500 Hz: judged, a stall of STALL_S would trip it
-
-
-def wait(predicate, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return bool(predicate())
 
 
 def held_up_reception(consumer_time):
@@ -57,9 +49,9 @@ def held_up_reception(consumer_time):
         bus.configure()
         assert bus.enable(10.0) is None, bus.core.trip
         stall.set()
-        assert wait(done.is_set, 30.0)
+        assert wait_for(done.is_set, 30.0)
         cycle = bus.core.cycle
-        assert wait(lambda: bus.core.cycle > cycle + MAX_MISSED, 30.0)   # and on after it
+        assert wait_for(lambda: bus.core.cycle > cycle + MAX_MISSED, 30.0)   # and on after it
         return bus.core.trip, events, all(d.model.state.name == 'OPERATION_ENABLED'
                                           for d in sim.drives)
     finally:

@@ -263,7 +263,7 @@ def test_the_launcher_takes_the_bridges_report_as_the_loops_and_names_a_late_com
     listener = DiagnosticsListener.__new__(DiagnosticsListener)   # no node: the mapping only
     listener.watch, listener.prefix = watch, '/vsa_arm/'
     ls.core.set_setpoint(ls.t, {m: 0.3 for m in ('shoulder_m1', 'shoulder_m2', 'elbow_m1',
-                                                  'elbow_m2')})
+                                                 'elbow_m2')})
     ls.cycle(30)                                           # 60 ms without a setpoint: late
     rows = entries(ls.core, stats, ls.t, '/vsa_arm/hardware_bridge')
     assert [r[0] for r in rows][:2] == ['/vsa_arm/hardware_bridge',
@@ -281,7 +281,7 @@ def test_a_late_cycle_warns_in_its_report_window_only():
     ls.configure()
     enabled(ls)
     ls.core.set_setpoint(ls.t, {m: 0.0 for m in ('shoulder_m1', 'shoulder_m2', 'elbow_m1',
-                                                  'elbow_m2')})
+                                                 'elbow_m2')})
     ls.cycle(1)                                            # following a fresh setpoint
     stats = CycleStats()
     t = 10.0

@@ -20,6 +20,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from hw_suite import CI_TIMING, HARDWARE_YAML
+from polling import wait_for
 from vsa_arm_control.config import find_params_file
 from vsa_arm_bringup.suite import overrides_file
 from vsa_arm_control.model import MOTORS
@@ -29,15 +30,6 @@ from vsa_arm_sim.drive_sim import DriveSimulator
 from vsa_arm_sim.drive_sim_params import DRIVE_SIM_SCHEMA, drive_sim_config
 
 GROUP = '239.74.163.9'
-
-
-def wait(predicate, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return bool(predicate())
 
 
 def test_bridge_process_over_udp_multicast_and_sigterm(ros):
@@ -58,7 +50,7 @@ def test_bridge_process_over_udp_multicast_and_sigterm(ros):
         text=True)
     try:
         states = lambda: sim.snapshot()[3]                           # noqa: E731
-        assert wait(lambda: states() == [S.OPERATION_ENABLED] * 4, 60.0), states()
+        assert wait_for(lambda: states() == [S.OPERATION_ENABLED] * 4, 60.0), states()
         probe = ros.probe()
         motor_states = probe.listen('motor_states', JointState, keep=5)
         pub = probe.publisher('motor_setpoint', JointState)

@@ -66,9 +66,11 @@ def test_the_load_integral_learns_a_load_not_a_swing_nor_a_push():
     assert load_integral_rate(e=-0.1, de=1.0, inside_limits=True, **args) == 0.0
     assert load_integral_rate(e=-0.6, de=0.0, inside_limits=True, **args) == 0.0
     assert load_integral_rate(e=-0.1, de=0.0, inside_limits=False, **args) == 0.0
-    assert load_integral_rate(e=-0.45, de=0.0, inside_limits=True, **{**args, 'integral_time': 1e-3}) \
+    assert load_integral_rate(e=-0.45, de=0.0, inside_limits=True,
+                              **{**args, 'integral_time': 1e-3}) \
         == pytest.approx(INTEGRAL_SHIFT_RATE * K)
-    assert load_integral_rate(e=-0.1, de=0.0, inside_limits=True, **{**args, 'integral_time': 0.0}) == 0.0
+    assert load_integral_rate(e=-0.1, de=0.0, inside_limits=True,
+                              **{**args, 'integral_time': 0.0}) == 0.0
 
 
 def test_motor_feedforward_is_the_spring_load_at_rest():

@@ -1,25 +1,23 @@
 """The joint_sim node, spun in-process (vsa_arm_sim.joint_sim_node).
 
-Pins: every simulation step publishes joint_states, motor_states,
-joint_stiffness, spring_tension (and /clock), stamped exactly 1/step_rate
-apart, the first at one period (never 0, "unstamped"); in lockstep, constant motor torques, an external torque and a payload
-reproduce the offline plant run to rounding, and joint_sim/status reports the
-payload; commands merge by motor name, saturate, and time out to zero torque
-after motor_command_timeout; a command must answer one of the plant's recent
-motor states (its stamp), else it is refused and counted per motor with a
-warning naming the motor; a motor_command is judged as
-inputs.checked_joint_state judges it (names a subset of the motors, finite
-efforts); external_torque deflects the joint; bad input (non-finite, out of
-range, wrong names or lengths) and malformed bytes on every subscription are
-refused with a warning naming the topic while the
-last good input stays and the node keeps stepping; a diverging plant stops,
-reports ``fault`` and publishes the held state until ~/reset; ~/reset
-restores the initial state; a command answering a state older than
-motor_command_timeout is ignored with a warning; /diagnostics carries the
-step rate, the command ages and the fault; runtime parameters are validated (bad values
-rejected with a reason); contact_force appears when the contact is enabled;
-a stalled lockstep sim republishes its unchanged state; the installed params
-file's joint_sim section is exactly the schema's defaults.
+Pins: every simulation step publishes joint_states, motor_states, joint_stiffness,
+spring_tension (and /clock), stamped exactly 1/step_rate apart, the first at one period
+(never 0, "unstamped"); in lockstep, constant motor torques, an external torque and a
+payload reproduce the offline plant run to rounding, and joint_sim/status reports the
+payload; commands merge by motor name, saturate, and time out to zero torque after
+motor_command_timeout; a command must answer one of the plant's recent motor states (its
+stamp), else it is refused and counted per motor with a warning naming the motor; a
+motor_command is judged as inputs.checked_joint_state judges it (names a subset of the
+motors, finite efforts); external_torque deflects the joint; bad input (non-finite, out
+of range, wrong names or lengths) and malformed bytes on every subscription are refused
+with a warning naming the topic while the last good input stays and the node keeps
+stepping; a diverging plant stops, reports ``fault`` and publishes the held state until
+~/reset; ~/reset restores the initial state; a command answering a state older than
+motor_command_timeout is ignored with a warning; /diagnostics carries the step rate, the
+command ages and the fault; runtime parameters are validated (bad values rejected with a
+reason); contact_force appears when the contact is enabled; a stalled lockstep sim
+republishes its unchanged state; the installed params file's joint_sim section is
+exactly the schema's defaults.
 """
 
 import math

@@ -6,8 +6,8 @@ as feed-forward torque), and ~/pid_state carries its terms in PID_STATE_FIELDS
 order; gains changed through the parameter service take effect mid-run; a bad
 gain set is rejected with a reason and nothing changes (also atomically, as a
 whole); no command at all before the first setpoint; on the plant's time
-(time_source motor_states) the timeouts count in state stamps, not wall time; stale motor state -> no more
-commands, then a bumpless restart (integral kept); stale setpoint -> hold the
+(time_source motor_states) the timeouts count in state stamps, not wall time; stale motor
+state -> no more commands, then a bumpless restart (integral kept); stale setpoint -> hold the
 last setpoint without velocity feed-forward; bad input is rejected and the
 last good input stays; the setpoint is polled: the state that follows a new
 setpoint takes it; /diagnostics counts the answered states and names a stale
@@ -180,7 +180,8 @@ def test_atomic_gain_set_is_validated_as_a_whole(ros):
              'gains.tracking_time_constant']
     ok = _set_atomically(ros, {'gains.u_clamp_max': 4.0, 'gains.u_clamp_min': -2.0})
     assert ok.successful, ok.reason
-    assert rig.node.control.pid.gains.u_clamp_max == 4.0 and rig.node.control.pid.gains.u_clamp_min == -2.0
+    gains = rig.node.control.pid.gains
+    assert gains.u_clamp_max == 4.0 and gains.u_clamp_min == -2.0
     before = ros.get_parameters(NODE, names)
     # each value passes its own range; together the output clamp is empty
     bad = _set_atomically(ros, {'gains.u_clamp_max': 0.0, 'gains.u_clamp_min': 0.0})

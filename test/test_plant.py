@@ -114,7 +114,7 @@ def test_stiffness_is_eq12_when_taut():
 
 
 @pytest.mark.parametrize('command, applied', [(1.5, 1.5), (-2.0, -2.0), (6.0, 6.0),
-                                               (9.0, 6.0), (-100.0, -6.0)])
+                                              (9.0, 6.0), (-100.0, -6.0)])
 def test_motor_equation_and_saturation(command, applied):
     x = state(STATES[1])
     plant = ArmPlant()
@@ -221,8 +221,8 @@ def settle(params, x0, u=ZERO_U, seconds=6.0, contact=None):
 
 
 @pytest.mark.parametrize('stiffness, q_target', [((5.0, 5.0), (0.6, -0.3)),
-                                                  ((8.0, 3.0), (-0.4, 0.9)),
-                                                  ((6.0, 3.0), (1.0, 0.2))])
+                                                 ((8.0, 3.0), (-0.4, 0.9)),
+                                                 ((6.0, 3.0), (1.0, 0.2))])
 def test_held_motors_settle_at_eq14(stiffness, q_target):
     """Motors held at the eq. 15 angles for zero load: the arm sags to q0 - G/K."""
     p = held_motor_params(upper_arm=dict(damping=0.5), forearm=dict(damping=0.5))

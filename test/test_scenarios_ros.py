@@ -45,7 +45,7 @@ def test_impact_load_through_the_suite_agrees_with_the_pure_loop():
 
 def test_streamed_sine_through_the_suite_agrees_with_the_pure_loop():
     (h,), (r,) = both(position_tracking, position_tracking.runs(quick=True,
-                                                                 waveforms=('sine',)))
+                                                                waveforms=('sine',)))
     close_traces(h, r)
     assert r.metrics['rms_error'] == pytest.approx(h.metrics['rms_error'], rel=0.05)
 

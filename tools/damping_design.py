@@ -6,7 +6,8 @@
 One joint, linearised, motors on a position loop of bandwidth omega_m
 (damping ratio zeta_m = 0.9) with a delay tau: the link
 
-    M e'' + D e' + K e = -D_inj s G_m(s) e^(-s tau) e,   G_m = omega_m^2 / (s^2 + 2 zeta_m omega_m s + omega_m^2)
+    M e'' + D e' + K e = -D_inj s G_m(s) e^(-s tau) e,
+    G_m = omega_m^2 / (s^2 + 2 zeta_m omega_m s + omega_m^2)
 
 For each ratio r = omega_l / omega_m (omega_l = sqrt(K / M)) it scans the
 damping ratio the injection aims for and prints the one that damps the

@@ -155,8 +155,8 @@ def latency(args):
             try:
                 with RosHarness(domain_id=int(os.environ['ROS_DOMAIN_ID'])) as ros:
                     print(f'{executor_kind:8} {trigger:11}', _latency_run(ros, args, motors,
-                                                                           JointState,
-                                                                           joint_state))
+                                                                          JointState,
+                                                                          joint_state))
             finally:
                 node.send_signal(signal.SIGINT)
                 try:

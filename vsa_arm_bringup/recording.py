@@ -200,6 +200,7 @@ class BagRecorder:
                     self.writer.write(topic, msgtype, stamp, raw)
                 if self.on_message is not None:
                     self.on_message(topic, raw, stamp)
+
             def lost(info, topic=topic):
                 self.lost[topic] = info.total_count
             sub = self.node.create_subscription(

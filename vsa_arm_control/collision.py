@@ -34,8 +34,8 @@ the momentum observer on each new measured sample (q, q', tau_E) feeding
 the monitor, and the reaction in the terms of the decoupler's law: the
 stiffness to use per joint (soften; after a soften ends the stiffness comes
 back at the stiffness rate limit, never in a jump), whether to freeze the
-reference (hold, halt) or plan it back (retract), whether setpoints are refused (halt: until re-armed
-on request; a halt never re-arms by itself).
+reference (hold, halt) or plan it back (retract), whether setpoints are refused (halt:
+until re-armed on request; a halt never re-arms by itself).
 """
 
 from collections import namedtuple

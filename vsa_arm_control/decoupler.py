@@ -67,6 +67,7 @@ FLAG_COLLISION = 16           # a collision was detected, not re-armed yet
 STATUS_FIELDS = ('q_command', 'stiffness_requested', 'stiffness_effective',
                  'stiffness_min', 'stiffness_max', 'flags', 'tension_margin', 'load_estimate')
 
+
 class MotorTargets(NamedTuple):
     """One update's output, motors order (j0_m1, j0_m2, j1_m1, j1_m2), SI."""
 

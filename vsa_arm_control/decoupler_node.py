@@ -70,7 +70,8 @@ def node_schema(joints, stiffness_check=None):
     k_lo, k_hi = ArmParams().stiffness_min, ArmParams().stiffness_max
     own = [Param('joints', list(joints), 'joint names, shoulder first', read_only=True,
                  length=2),
-           *(Param(f'{j}.stiffness', 5.0, f'{j} stiffness setpoint K_d (the eq. 12 range)', 'N m/rad', low=k_lo, high=k_hi) for j in joints),
+           *(Param(f'{j}.stiffness', 5.0, f'{j} stiffness setpoint K_d (the eq. 12 range)',
+                   'N m/rad', low=k_lo, high=k_hi) for j in joints),
            Param('update_rate', LOOP_RATE_HZ, 'update rate', 'Hz', low=1.0, high=5000.0,
                  read_only=True),
            Param('update_on_setpoint', True, 'also update as soon as a joint_setpoint arrives '

@@ -1,4 +1,5 @@
-"""The estimator's behaviour (pure, no rclpy): stiffness, spring and external torque from measurements.
+"""The estimator's behaviour (pure, no rclpy): stiffness, spring and external torque from
+measurements.
 
 From what the rig measures (vsa_arm_control.estimation):
 

@@ -9,16 +9,16 @@ Behaviour: vsa_arm_control.estimator. Topics (relative to the namespace):
   pub  estimated/spring_torque    Float64MultiArray  tau_E from the tensions, per joint [N m]
   pub  estimated/external_torque  Float64MultiArray  momentum observer, per joint [N m]
 All inputs are polled and taken at ``update_rate``; the observer's time is the
-joint_states stamp. With ``time_source: joint_states`` (a lockstep run) it
-updates instead on each joint_states a period newer than the last update
-(vsa_arm_control.plant_clock), taking the other inputs then: no timer and no
-/clock, so it is deterministic and, idle, costs the lockstep loop nothing. It
-works only while one of its outputs has a subscriber (checked every
-DEMAND_CHECK_S on the steady clock): idle, it holds no input subscription and
-no update timer, so the plant does not even publish spring_tension for it; its
-observer restarts when it wakes. Layout labels name the output entries. Inputs are judged against estimator.INPUT_RANGES; a refused
-message is counted in ``rejections`` with a throttled warning naming the
-topic and field, and the last good value stays.
+joint_states stamp. With ``time_source: joint_states`` (a lockstep run) it updates
+instead on each joint_states a period newer than the last update
+(vsa_arm_control.plant_clock), taking the other inputs then: no timer and no /clock, so
+it is deterministic and, idle, costs the lockstep loop nothing. It works only while one
+of its outputs has a subscriber (checked every DEMAND_CHECK_S on the steady clock):
+idle, it holds no input subscription and no update timer, so the plant does not even
+publish spring_tension for it; its observer restarts when it wakes. Layout labels name
+the output entries. Inputs are judged against estimator.INPUT_RANGES; a refused message
+is counted in ``rejections`` with a throttled warning naming the topic and field, and
+the last good value stays.
 """
 
 import array
@@ -117,7 +117,7 @@ class EstimatorNode(PolledInputs, Node):
         try:
             msg = read_joint_state(raw)
             got = checked_in_order('joint_states', msg, JOINTS, INPUT_RANGES['joint_states'],
-                                 ('position', 'velocity'))
+                                   ('position', 'velocity'))
         except ValueError as err:
             self._refuse('joint_states', err)
             return None
@@ -128,7 +128,7 @@ class EstimatorNode(PolledInputs, Node):
     def _on_motor_states(self, raw):
         try:
             got = checked_in_order('motor_states', read_joint_state(raw), MOTORS,
-                                 INPUT_RANGES['motor_states'])
+                                   INPUT_RANGES['motor_states'])
         except ValueError as err:
             self._refuse('motor_states', err)
             return

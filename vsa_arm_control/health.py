@@ -40,8 +40,8 @@ from dataclasses import dataclass, replace
 import math
 from typing import NamedTuple, Optional
 
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
-MISSED_TOLERATED = 0.01      # fraction of a second's cycles a window may miss without a WARN          # diagnostic_msgs/DiagnosticStatus levels
+OK, WARN, ERROR, STALE = 0, 1, 2, 3          # diagnostic_msgs/DiagnosticStatus levels
+MISSED_TOLERATED = 0.01      # fraction of a second's cycles a window may miss without a WARN
 LEVEL_NAMES = ('OK', 'WARN', 'ERROR', 'STALE')
 
 
@@ -185,7 +185,7 @@ class LoopHealth:
         cycles, late, missed = self._window
         window_s = 0.0 if self._window_start is None else now - self._window_start
         values = [('rate_nominal_hz', self.rate_hz), ('rate_achieved_hz',
-                                                       self.achieved_rate(now)),
+                                                      self.achieved_rate(now)),
                   ('window_s', window_s), ('cycles', cycles), ('late_cycles', late),
                   ('missed_cycles', missed), ('cycles_total', self.cycles),
                   ('late_cycles_total', self.late), ('missed_cycles_total', self.missed)]

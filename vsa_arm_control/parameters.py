@@ -45,8 +45,8 @@ class Param:
     default: object
     description: str
     unit: str = ''                 # SI unit of the value ('' = dimensionless)
-    low: float = None              # bounds of a number (or of each array element)
-    high: float = None             #   (inclusive)
+    low: float = None              # inclusive bounds of a number (or of each array
+    high: float = None             # element)
     low_open: bool = False         # True: low itself is excluded (value > low)
     choices: tuple = ()            # allowed values of a string
     read_only: bool = False        # set at start (params file / overrides) only
@@ -73,7 +73,8 @@ class Param:
                 return f'{name}: must be an integer, got {value!r}'
             return self._range_problem(name, value)
         if kind == 'bool':
-            return None if isinstance(value, bool) else f'{name}: must be true or false, got {value!r}'
+            return None if isinstance(value, bool) else \
+                f'{name}: must be true or false, got {value!r}'
         if kind == 'string':
             if not isinstance(value, str):
                 return f'{name}: must be a string, got {value!r}'

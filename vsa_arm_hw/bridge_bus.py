@@ -193,7 +193,7 @@ class BridgeBus:
         self._behind_limit = math.ceil(self.config.values['heartbeat.consumer_time'] /
                                        self.config.period)
         self._thread = threading.Thread(target=self._cycle_loop, name='bridge_cycle',
-                                         daemon=True)
+                                        daemon=True)
         self._thread.start()
 
     def stop_cycle(self):

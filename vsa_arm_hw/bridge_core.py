@@ -178,7 +178,7 @@ class BridgeCore:
             return 'motor_command name: no motor named: refused'
         limit = self.config.torque_limit
         bad = {m: v for m, v in values.items() if not (math.isfinite(v) and
-                                                         abs(v) <= ABSURD * limit)}
+                                                       abs(v) <= ABSURD * limit)}
         if bad:
             return f'motor_command effort {bad} not within +-{ABSURD * limit} N m: refused'
         answered = self.cycle

@@ -120,7 +120,6 @@ def waiting_frames(bus):
     return lambda: bool(select.select([fd], [], [], 0)[0])
 
 
-
 def _enlarge_buffers(sock, size=8 << 20):
     """8 MB socket buffers for udp_multicast (python-can keeps the kernel's default
     ~200 kB): every process on the group receives every frame, and one not

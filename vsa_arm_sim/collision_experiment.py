@@ -1,4 +1,5 @@
-"""The paper's collision experiment (fig. 14) on the headless arm, with and without the reflex (pure).
+"""The paper's collision experiment (fig. 14) on the headless arm, with and without the
+reflex (pure).
 
 Setup (paper section IV.C): the shoulder at K_d = 4 or 8 N m/rad (400, 800
 N cm/rad) starts at 30 or 60 deg with the forearm kept vertical (q2 = -q1,

@@ -138,4 +138,3 @@ def stop_frequency_steps(params: ArmParams, stiffness, h: float) -> tuple:
     m_elbow = min((alpha * delta - delta * delta - (beta * c) ** 2) / (alpha + 2.0 * beta * c)
                   for c in (i / 100.0 - 1.0 for i in range(201)))
     return (math.sqrt(stiffness[0] / m_shoulder) * h, math.sqrt(stiffness[1] / m_elbow) * h)
-

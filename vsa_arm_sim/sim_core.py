@@ -57,7 +57,8 @@ MAX_STOP_FREQUENCY_STEPS = 1.0
 JOINT_SIM_SCHEMA = Schema([
     Param('step_rate', LOOP_RATE_HZ, 'simulation steps per second; each advances 1/step_rate s',
           'Hz', low=1.0, high=20000.0, read_only=True),
-    Param('substeps', SIM_SUBSTEPS, 'RK4 sub-steps per simulation step (more for a stiff contact)', '',
+    Param('substeps', SIM_SUBSTEPS, 'RK4 sub-steps per simulation step (more for a stiff '
+          'contact)', '',
           low=1, high=1000),
     Param('motor_command_timeout', 0.25, 'a motor command answering a state more than this '
           'much simulated time old is dropped (zero torque, a disabled drive); free-running '

@@ -130,7 +130,7 @@ class HeadlessBag:
                   self.joints.encode(sec, nsec, x[0:2], x[2:4], out.joint_torque))
         applied = arm.plant.saturate([pid.output for pid in arm.pids])
         self._put('motor_states', js, stamp, self.motors.encode(sec, nsec, x[4:8], x[8:12],
-                                                                 applied))
+                                                                applied))
         self._put('joint_stiffness', fa, stamp,
                   float_array_cdr(out.stiffness, (('joints', 2, 2),)))
         self._put('spring_tension', fa, stamp,

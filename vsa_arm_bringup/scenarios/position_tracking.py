@@ -107,4 +107,3 @@ def summary(results):
     return {f'{w} rms_error by stiffness': {
         f'{r.run.inputs["stiffness"]:g}': r.metrics['rms_error'] for r in results
         if r.run.inputs['waveform'] == w} for w in WAVEFORMS}
-
