@@ -334,13 +334,12 @@ register('loop_default_1000hz', loop, quick=False, rate=1000.0)
 register('mirror_default_1000hz', loop, quick=False, graph='mirror', rate=1000.0)
 register('lockstep_two', lockstep_run, quick=False, layout='two')
 _XML = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds')
-for _tag, _env in (('shm', {'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}),
-                   ('udp', {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}),
-                   ('async', {'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}),
+for _tag, _env in (('async', {'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}),
                    ('no_intraprocess', {'FASTRTPS_DEFAULT_PROFILES_FILE':
                                         os.path.join(_XML, 'no_intraprocess.xml')})):
     register(f'loop_default_{_tag}', loop, quick=False, env=_env)
-# Localhost over UDP only (VSA_ARM_TRANSPORT=udp: no shared memory), and its mirror
-register('loop_default_localhost_udp', loop, quick=False, env={'VSA_ARM_TRANSPORT': 'udp'})
-register('mirror_default_localhost_udp', loop, quick=False, graph='mirror',
-         env={'VSA_ARM_TRANSPORT': 'udp'})
+# Fast DDS's own localhost transports (shared memory and UDP: VSA_ARM_TRANSPORT=shm), and
+# its mirror: what the suite ran on before its UDP-only default
+register('loop_default_shm', loop, quick=False, env={'VSA_ARM_TRANSPORT': 'shm'})
+register('mirror_default_shm', loop, quick=False, graph='mirror',
+         env={'VSA_ARM_TRANSPORT': 'shm'})

@@ -70,9 +70,8 @@ PAIRS = [
      'callbacks_us', 'callbacks_mirror_default', 'callbacks_us'),
     ('default launch, main threads outside callbacks per cycle (timed runs)',
      'callbacks_default', 'outside_us', 'callbacks_mirror_default', 'outside_us'),
-    ('default launch over UDP only (VSA_ARM_TRANSPORT=udp), CPU per cycle',
-     'loop_default_localhost_udp', 'cpu_per_cycle_us', 'mirror_default_localhost_udp',
-     'cpu_per_cycle_us'),
+    ('default launch on Fast DDS\'s own transports (VSA_ARM_TRANSPORT=shm), CPU per cycle',
+     'loop_default_shm', 'cpu_per_cycle_us', 'mirror_default_shm', 'cpu_per_cycle_us'),
     ('default launch --realtime, on time', 'loop_default_realtime', 'on_time_fraction',
      'mirror_default_realtime', 'on_time_fraction'),
     ('default launch --realtime, CPU per cycle', 'loop_default_realtime', 'cpu_per_cycle_us',
@@ -345,7 +344,8 @@ def main(argv=None):
         for name, (fn, kwargs, quick) in BENCHMARKS.items():
             extra = ', '.join(f'{k}={v}' for k, v in kwargs.items())
             doc = ' '.join((fn.__doc__ or '').strip().split('\n\n')[0].split())
-            print(f'{name:26s} {"" if quick else "(--full) "}{doc}{" [" + extra + "]" if extra else ""}')
+            extra = f' [{extra}]' if extra else ''
+            print(f'{name:26s} {"" if quick else "(--full) "}{doc}{extra}')
         return 0
     if args.one:
         print(json.dumps(run_one(args.one, args.duration, args.quick, args.executor),

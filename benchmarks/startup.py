@@ -179,5 +179,4 @@ def starvation_cli(ctx, every=3.0, env=None):
 
 register('startup', startup)
 register('starvation_cli', starvation_cli)
-register('starvation_cli_localhost_udp', starvation_cli, quick=False,
-         env={'VSA_ARM_TRANSPORT': 'udp'})
+register('starvation_cli_shm', starvation_cli, quick=False, env={'VSA_ARM_TRANSPORT': 'shm'})

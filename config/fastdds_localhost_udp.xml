@@ -1,11 +1,13 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- Localhost-only discovery and data over UDPv4 only, no shared memory (VSA_ARM_TRANSPORT=udp,
-     vsa_arm_bringup.environment). Fast DDS's shared-memory transport does its port checks and
-     port locks in the publishing thread, which in rclpy is the loop's: a participant starting
-     or a process stopped on the machine can freeze a suite process for 0.3 s and more. Under
-     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps keeps shared memory whatever a profile
-     says, so this profile goes with SYSTEM_DEFAULT and does the localhost part itself: the
-     interface whitelist, the initial peer, no multicast. -->
+<!-- Localhost-only discovery and data over UDPv4 only, no shared memory: the suite's
+     default (vsa_arm_bringup.environment; VSA_ARM_TRANSPORT=shm keeps Fast DDS's own
+     transports). Fast DDS's shared-memory transport does its port checks and port locks in
+     the publishing thread, which in rclpy is the loop's: a participant starting or a process
+     stopped on the machine can freeze a suite process for 0.3 s and more. Under
+     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps keeps shared memory whatever a
+     profile says, so this profile goes with SYSTEM_DEFAULT and does the localhost part
+     itself: the interface whitelist, the initial peer, no multicast. Discovery asks the
+     first 32 participant ids of the domain on 127.0.0.1 (maxInitialPeersRange). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>

@@ -1,8 +1,10 @@
 """vsa_arm_launch as processes, and ``vsa_arm nodes/topics`` against it under load.
 
 Pins:
-- an empty ROS_AUTOMATIC_DISCOVERY_RANGE reaches every node as LOCALHOST
-  (not rcl's '' = subnet-wide multicast discovery);
+- an empty ROS_AUTOMATIC_DISCOVERY_RANGE reaches every node as localhost-only
+  discovery over UDP only (SYSTEM_DEFAULT with the package's Fast DDS profile;
+  not rcl's '' = subnet-wide multicast discovery), and no node process maps
+  Fast DDS shared memory;
 - ``vsa_arm nodes`` / ``topics``, run while a busy loop competes with the suite
   for the CPU, list all 7 nodes and the suite's topics, or say on stderr that
   the list may be incomplete and exit 1; never an incomplete list with exit 0;
@@ -74,7 +76,9 @@ def launched():
     client that has seen all its nodes: (launcher, env, client, stderr file)."""
     with contextlib.ExitStack() as stack:
         domain_id = stack.enter_context(reserved_domain())
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='')
+        env = {k: v for k, v in os.environ.items()                  # as a user's shell
+               if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'VSA_ARM_TRANSPORT')}
+        env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='')
         log = stack.enter_context(tempfile.TemporaryFile('w+'))
         proc = launcher(env, '--discovery-wait', '0', stderr=log)   # the domain is fresh
         try:
@@ -90,12 +94,17 @@ def launched():
                 proc.kill()
 
 
-def test_an_empty_discovery_range_reaches_every_node_as_localhost(launched):
+def test_an_empty_discovery_range_reaches_every_node_as_localhost_over_udp(launched):
     proc, _env, _arm, _log = launched
     nodes = children(proc.pid)
     assert len(nodes) == len(process_groups()) == 2
     for pid in nodes:
-        assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in proc_file(pid, 'environ')
+        environ = proc_file(pid, 'environ')
+        assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT' in environ
+        profile = [e for e in environ if e.startswith('FASTRTPS_DEFAULT_PROFILES_FILE=')]
+        assert profile and profile[0].endswith('/fastdds_localhost_udp.xml'), profile
+        with open(f'/proc/{pid}/maps') as f:
+            assert '/dev/shm/fastrtps' not in f.read()
 
 
 def test_the_default_layout_is_a_control_and_a_plant_process(launched):
@@ -214,4 +223,3 @@ def test_the_launcher_names_a_process_that_died_and_stops(launched):
     while time.monotonic() < end and any(os.path.exists(f'/proc/{p}') for p in others):
         time.sleep(0.05)
     assert not [p for p in others if os.path.exists(f'/proc/{p}')]
-

@@ -11,8 +11,9 @@ params files in order (hold on request); node_group refuses a malformed
 entry and exits 0 without starting ROS when its hold is called off; a
 process of the whole suite stopped by SIGINT once the arm is held exits 0
 with no leak report of an extension module (its nodes are gone before the
-interpreter ends); with VSA_ARM_TRANSPORT=udp such a process maps no Fast DDS
-shared memory and a client of this run (localhost, shared memory) reaches it.
+interpreter ends); such a process maps no Fast DDS shared memory (localhost over
+UDP only, the default) and a client with Fast DDS's own localhost transports
+(VSA_ARM_TRANSPORT=shm: shared memory, as a ``ros2`` tool) reaches it.
 """
 
 import contextlib
@@ -82,11 +83,13 @@ def test_node_group_entries_and_a_called_off_hold():
 @contextlib.contextmanager
 def suite_process(**env):
     """The whole suite in one process (node_group) on a reserved domain, ``env`` on
-    top: (its Popen, its log file, the domain id); killed if a test leaves it running."""
+    top (None: unset): (its Popen, its log file, the domain id); killed if a test
+    leaves it running."""
     argv = group_command(suite(), '/vsa_arm', [str(find_params_file())])
     with reserved_domain() as domain_id, tempfile.TemporaryFile() as log:
-        proc = subprocess.Popen(argv, env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **env),
-                                stdout=log, stderr=subprocess.STDOUT)
+        env = {k: v for k, v in dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **env).items()
+               if v is not None}
+        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
             yield proc, log, domain_id
         finally:
@@ -107,14 +110,27 @@ def test_a_stopped_suite_process_leaves_no_leak_report():
     assert 'leaked' not in text, text[-2000:]
 
 
-def test_a_suite_process_over_udp_maps_no_shared_memory_and_is_reached():
-    from vsa_arm_bringup.client import ArmClient
-    with suite_process(VSA_ARM_TRANSPORT='udp') as (proc, _, domain_id):
-        with ArmClient(domain_id=domain_id, timeout=60.0) as arm:
-            arm.wait_until_ready()
-            assert arm.positions() is not None
+def test_a_suite_process_maps_no_shared_memory_and_a_shared_memory_client_reaches_it():
+    with suite_process(ROS_AUTOMATIC_DISCOVERY_RANGE=None, FASTRTPS_DEFAULT_PROFILES_FILE=None,
+                       VSA_ARM_TRANSPORT=None) as (proc, _, domain_id):     # as a user's shell
+        env = {k: v for k, v in os.environ.items() if k != 'FASTRTPS_DEFAULT_PROFILES_FILE'}
+        env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                   VSA_ARM_TRANSPORT='shm')
+        client = subprocess.run([sys.executable, '-c', SHM_CLIENT], env=env,
+                                capture_output=True, text=True, timeout=120)
+        assert client.returncode == 0, client.stderr[-2000:]
+        assert client.stdout.split() == ['reached', 'shared-memory']
         with open(f'/proc/{proc.pid}/maps') as f:
             mapped = f.read()
         assert '/dev/shm/fastrtps' not in mapped
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
+
+
+SHM_CLIENT = """
+from vsa_arm_bringup.client import ArmClient
+with ArmClient(timeout=60.0) as arm:
+    arm.wait_until_ready()
+    print('reached' if arm.positions() is not None else 'not reached')
+    print('shared-memory' if '/dev/shm/fastrtps' in open('/proc/self/maps').read() else 'udp')
+"""

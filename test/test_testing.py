@@ -7,9 +7,10 @@ id; nested reservations differ; this run's exported ROS_DOMAIN_ID
 and a harness' domain are reserved and differ; importing the bringup modules
 changes no environment variable; an unset or empty
 ROS_AUTOMATIC_DISCOVERY_RANGE becomes LOCALHOST, a chosen range or the legacy
-ROS_LOCALHOST_ONLY is left alone; with VSA_ARM_TRANSPORT=udp localhost
-becomes SYSTEM_DEFAULT with the package's UDP-only profile, unless the user
-chose another range, a profile of their own or another RMW.
+ROS_LOCALHOST_ONLY is left alone; localhost then becomes SYSTEM_DEFAULT with
+the package's UDP-only profile (the run's own environment too), unless the
+user chose VSA_ARM_TRANSPORT=shm, another range, a profile of their own or
+another RMW; an unknown VSA_ARM_TRANSPORT is refused.
 """
 
 import os
@@ -58,7 +59,7 @@ def test_another_process_gets_another_domain_while_one_is_held():
 
 def test_the_run_and_each_harness_have_their_own_reserved_domain(run_domain_id):
     assert os.environ['ROS_DOMAIN_ID'] == str(run_domain_id)
-    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert describe().endswith('discovery range LOCALHOST (UDP only)')
     assert not port_free(PORT_BASE + run_domain_id)
     with RosHarness() as ros:
         assert ros.domain_id != run_domain_id
@@ -86,20 +87,27 @@ def test_importing_the_bringup_modules_changes_no_environment():
     ({'ROS_LOCALHOST_ONLY': '', 'ROS_AUTOMATIC_DISCOVERY_RANGE': ''}, 'LOCALHOST'),
 ])
 def test_discovery_range_default(environ, expected):
-    environ = dict(environ)
+    environ = dict(environ, VSA_ARM_TRANSPORT='shm')       # the range alone
     default_discovery_range(environ)
     assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in environ
 
 
 @pytest.mark.parametrize('environ, expected', [
     ({}, 'SYSTEM_DEFAULT'),
+    ({'VSA_ARM_TRANSPORT': ''}, 'SYSTEM_DEFAULT'),
+    ({'VSA_ARM_TRANSPORT': 'udp'}, 'SYSTEM_DEFAULT'),
     ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}, 'SYSTEM_DEFAULT'),
     ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, 'SUBNET'),
+    ({'ROS_LOCALHOST_ONLY': '1'}, None),
+    ({'VSA_ARM_TRANSPORT': 'shm'}, 'LOCALHOST'),
     ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml'}, 'LOCALHOST'),
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/x/fastdds_localhost_udp.xml',   # inherited, with
+      'ROS_AUTOMATIC_DISCOVERY_RANGE': ''}, 'SYSTEM_DEFAULT'),             # a range reset
     ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, 'LOCALHOST'),
 ])
-def test_localhost_over_udp_on_request(environ, expected):
-    environ = dict(environ, VSA_ARM_TRANSPORT='udp')
+def test_localhost_is_udp_only_by_default(environ, expected):
+    environ = dict(environ)
     mine = environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
     default_discovery_range(environ)
     assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
@@ -112,6 +120,14 @@ def test_localhost_over_udp_on_request(environ, expected):
         assert '<address>127.0.0.1</address>' in text
     else:
         assert profile == mine
+    before = dict(environ)
+    default_discovery_range(environ)                       # a child process does it again
+    assert environ == before
+
+
+def test_an_unknown_transport_is_refused():
+    with pytest.raises(ValueError, match='VSA_ARM_TRANSPORT must be one of udp, shm'):
+        default_discovery_range({'VSA_ARM_TRANSPORT': 'tcp'})
 
 
 def test_an_os_error_in_the_body_propagates_and_releases_the_domain():

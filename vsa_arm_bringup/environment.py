@@ -6,14 +6,16 @@ discovery across the subnet) becomes LOCALHOST, unless the legacy
 ROS_LOCALHOST_ONLY is set. Call it before rclpy.init: rcl reads the variable
 when a context starts, and child processes inherit it.
 
-``VSA_ARM_TRANSPORT=udp`` (opt-in): localhost discovery without Fast DDS's
-shared memory. Its port checks and locks run in the publishing thread (the
-loop's, in rclpy), so a participant starting or a process stopped on the
-machine can freeze a suite process for 0.3 s and more (docs/faults.md).
-rmw_fastrtps keeps shared memory under LOCALHOST whatever a profile says, so
-the range becomes SYSTEM_DEFAULT and the package's Fast DDS profile
-(config/fastdds_localhost_udp.xml) keeps discovery and data on 127.0.0.1.
-A participant set up either way discovers the other. A profile of the
+Localhost traffic goes over UDP only, without Fast DDS's shared memory
+(``VSA_ARM_TRANSPORT``: ``udp``, the default, or ``shm`` for Fast DDS's own
+choice). The shared-memory transport does its port checks and port locks in
+the publishing thread (the loop's, in rclpy), so a participant starting or a
+process stopped on the machine could freeze a suite process for 0.33 s and
+more (docs/faults.md). rmw_fastrtps keeps shared memory under LOCALHOST
+whatever a profile says, so the range becomes SYSTEM_DEFAULT and the
+package's Fast DDS profile (config/fastdds_localhost_udp.xml) keeps
+discovery and data on 127.0.0.1. A participant set up either way discovers
+the other (``ros2`` tools with LOCALHOST reach the suite). A profile of the
 user's own (FASTRTPS_DEFAULT_PROFILES_FILE), another range or another RMW
 is left as it is.
 """
@@ -23,22 +25,28 @@ import os
 DISCOVERY_RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 LOCALHOST_ONLY = 'ROS_LOCALHOST_ONLY'
 DOMAIN_ID = 'ROS_DOMAIN_ID'
-TRANSPORT = 'VSA_ARM_TRANSPORT'                 # 'udp': localhost over UDP only (opt-in)
+TRANSPORT = 'VSA_ARM_TRANSPORT'      # 'udp' (default) or 'shm' (Fast DDS's own choice)
+TRANSPORTS = ('udp', 'shm')
 PROFILES_FILE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 LOCALHOST_UDP_PROFILE = 'fastdds_localhost_udp.xml'
 
 
 def default_discovery_range(environ=None):
-    """Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST when the user chose no range.
+    """Localhost-only discovery when the user chose no range, over UDP only unless
+    VSA_ARM_TRANSPORT=shm (LOCALHOST becomes SYSTEM_DEFAULT + the package's profile).
 
     ``environ`` defaults to os.environ. Returns the range now in force
-    ('' when ROS_LOCALHOST_ONLY decides).
+    ('' when ROS_LOCALHOST_ONLY decides). ValueError for an unknown VSA_ARM_TRANSPORT.
     """
     environ = os.environ if environ is None else environ
+    transport = environ.get(TRANSPORT) or 'udp'
+    if transport not in TRANSPORTS:
+        raise ValueError(f'{TRANSPORT} must be one of {", ".join(TRANSPORTS)}, got '
+                         f'{transport!r}')
     if not environ.get(DISCOVERY_RANGE) and not environ.get(LOCALHOST_ONLY):
         environ[DISCOVERY_RANGE] = 'LOCALHOST'
-    if environ.get(TRANSPORT) == 'udp' and environ.get(DISCOVERY_RANGE) == 'LOCALHOST' \
-            and not environ.get(PROFILES_FILE) \
+    if transport == 'udp' and environ.get(DISCOVERY_RANGE) == 'LOCALHOST' \
+            and environ.get(PROFILES_FILE, LOCALHOST_UDP_PROFILE).endswith(LOCALHOST_UDP_PROFILE) \
             and environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
         from vsa_arm_control.config import find_params_file
         environ[DISCOVERY_RANGE] = 'SYSTEM_DEFAULT'
@@ -55,7 +63,7 @@ def domain_id(environ=None) -> str:
 def describe(environ=None) -> str:
     """'ROS_DOMAIN_ID=N, discovery range R' for messages about what was (not) seen."""
     environ = os.environ if environ is None else environ
-    if environ.get(TRANSPORT) == 'udp' and environ.get(DISCOVERY_RANGE) == 'SYSTEM_DEFAULT' \
+    if environ.get(DISCOVERY_RANGE) == 'SYSTEM_DEFAULT' \
             and environ.get(PROFILES_FILE, '').endswith(LOCALHOST_UDP_PROFILE):
         return f'{DOMAIN_ID}={domain_id(environ)}, discovery range LOCALHOST (UDP only)'
     scope = environ.get(DISCOVERY_RANGE) or (

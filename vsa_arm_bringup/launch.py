@@ -270,7 +270,11 @@ def parse_args(argv=None):
 
 def main(argv=None):
     args = parse_args(argv)
-    default_discovery_range()
+    try:
+        default_discovery_range()
+    except ValueError as bad:
+        report(str(bad))
+        return 2
     if args.domain_id is not None:
         os.environ[DOMAIN_ID] = str(args.domain_id)
     if args.executor:

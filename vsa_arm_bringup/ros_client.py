@@ -122,9 +122,9 @@ class RosClient:
         self._publishers = {}
         self._clients = {}
         if node is None:
-            default_discovery_range()
             self.context = rclpy.context.Context()
             try:
+                default_discovery_range()
                 rclpy.init(args=[], context=self.context, domain_id=domain_id)
                 # '_' prefix: hidden from `vsa_arm nodes` and `ros2 node list`.
                 node = Node(f'{name}_{os.getpid()}_{next(self._ids)}', namespace=namespace,

@@ -24,7 +24,6 @@ import contextlib
 from dataclasses import replace
 import itertools
 import os
-import time
 
 from domain_coordinator import domain_id as coordinated_domain_id
 import rclpy
@@ -71,11 +70,13 @@ def reserved_domain():
 
 def isolate_environment(domain_id=None) -> int:
     """For scripts: reserve a domain until the process exits, export it as
-    ROS_DOMAIN_ID with localhost-only discovery; returns the id."""
+    ROS_DOMAIN_ID with localhost-only discovery (the suite's: environment.
+    default_discovery_range); returns the id."""
     if domain_id is None:
         domain_id = _process_domains.enter_context(reserved_domain())
     os.environ[DOMAIN_ID] = str(domain_id)
     os.environ[DISCOVERY_RANGE] = 'LOCALHOST'
+    default_discovery_range()
     return domain_id
 
 
