@@ -24,6 +24,7 @@ from .ros_parameters import declare_schema
 from .wire import JointStateData, UnsupportedEncapsulation, decode_joint_state
 
 EXECUTOR_ENV = 'VSA_ARM_EXECUTOR'
+TEARDOWN_BOUND_S = 10       # a node process's teardown longer than this is ended (SIGALRM)
 
 # --- executors and main() ----------------------------------------------------
 
@@ -66,6 +67,14 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
     callbacks, so no callback is cut short by a shut-down context. Once the nodes
     are built, what the process holds is frozen out of the cyclic garbage
     collector (``freeze_startup_heap``).
+
+    The teardown runs in rcl and Fast DDS, where no Python signal handler can
+    run, and Fast DDS 2.14 can deadlock there (destroy_node spinning in
+    DomainParticipant::set_listener while its discovery thread waits for a
+    lock). So from the start of the teardown a SIGTERM (the launcher's second
+    step, or the launcher's death) ends the process at once, and a teardown
+    still running after TEARDOWN_BOUND_S ends by SIGALRM: a hung process is
+    never left behind.
     """
     stop = []
 
@@ -100,6 +109,9 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)     # the kernel's: no handler needed
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        signal.alarm(TEARDOWN_BOUND_S)
         if executor is not None:
             executor.shutdown()
         for node in nodes:
@@ -111,6 +123,7 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         executor = node = None
         gc.unfreeze()
         gc.collect()
+        signal.alarm(0)
 
 
 # --- parameters --------------------------------------------------------------
