@@ -132,6 +132,49 @@ def machine_state():
 
 # --- /proc ---------------------------------------------------------------------------
 
+def _processes():
+    """{pid: (state, pgrp, utime + stime [ticks])} of every process now."""
+    out = {}
+    for entry in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+            out[int(entry)] = (fields[0], int(fields[2]), int(fields[11]) + int(fields[12]))
+        except (OSError, ValueError, IndexError):
+            pass                            # gone meanwhile
+    return out
+
+
+def command_line(pid):
+    """A process's command line (160 characters at most), '' once it is gone."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            return f.read().replace(b'\0', b' ').decode(errors='replace').strip()[:160]
+    except OSError:
+        return ''
+
+
+def busy_processes(window_s=1.0, above_core=0.1):
+    """{pid: (CPU [core] over ``window_s``, command line)} of the other processes busier
+    than ``above_core``: what would slow a benchmark down (a hung node spinning, a build)."""
+    before, t0 = _processes(), time.monotonic()
+    time.sleep(window_s)
+    after, dt = _processes(), time.monotonic() - t0
+    busy = {}
+    for pid, (_state, _pgrp, ticks) in after.items():
+        if pid in before and pid != os.getpid():
+            core = (ticks - before[pid][2]) / CLK_TCK / dt
+            if core > above_core:
+                busy[pid] = (round(core, 2), command_line(pid))
+    return busy
+
+
+def process_group_members(pgrp):
+    """{pid: command line} of the live (not zombie) processes of process group ``pgrp``."""
+    return {pid: command_line(pid) for pid, (state, group, _t) in _processes().items()
+            if group == pgrp and state != 'Z'}
+
+
 def cpu_seconds(pid):
     """User + system CPU seconds of a process (its threads included)."""
     with open(f'/proc/{pid}/stat') as f:

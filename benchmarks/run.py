@@ -39,7 +39,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'tools'))
 
-from harness import BENCHMARKS, Context, fmt, machine_state  # noqa: E402
+from harness import BENCHMARKS, Context, busy_processes, fmt, machine_state, \
+    process_group_members  # noqa: E402
 import loops  # noqa: E402,F401 - registers its benchmarks (this order is the run's)
 import startup  # noqa: E402,F401
 import latency  # noqa: E402,F401
@@ -280,11 +281,18 @@ def run_subprocess(name, args):
                 os.killpg(proc.pid, 9)
             proc.communicate()
             return {'error': f'timeout after {RUN_TIMEOUT} s', 'domain': domain}
+        # Whatever of the run's session outlived it (a node process hung in its teardown,
+        # orphaned) would load the machine through every later run: named, then killed.
+        leftover = process_group_members(proc.pid)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, 9)
     try:
         figures = json.loads(out.strip().splitlines()[-1])
     except (IndexError, json.JSONDecodeError):
         return {'error': (err or out)[-2000:], 'domain': domain}
     figures['domain'] = domain
+    if leftover:
+        figures['leftover_processes'] = sorted(leftover.values())
     return figures
 
 
@@ -293,6 +301,8 @@ def print_run(name, rep, figures):
     print(f'\n== {name} (rep {rep + 1}; load {before} -> {after})', flush=True)
     for label, value in figures.get('table', [('error', figures.get('error'))]):
         print(f'   {label:34s} {value}', flush=True)
+    for command in figures.get('leftover_processes', ()):
+        print(f'   WARNING: outlived the run, killed: {command}', flush=True)
 
 
 def print_summary(pair_rows, targets):
@@ -359,10 +369,13 @@ def main(argv=None):
     meta = {'command': ' '.join([os.path.relpath(sys.argv[0])] + sys.argv[1:]),
             'date': time.strftime('%Y-%m-%d %H:%M:%S %z'), 'reps': args.reps,
             'duration_s': args.duration, 'quick': args.quick, 'executor': args.executor,
-            'fifo_priority': args.fifo, 'before': machine_state()}
+            'fifo_priority': args.fifo, 'before': machine_state(),
+            'busy_before': busy_processes()}
     print(f'vsa_arm benchmarks: {len(names)} x {args.reps} runs, {args.duration:g} s windows, '
           f'load {meta["before"]["loadavg_1_5_15"]}'
           f'{f", SCHED_FIFO {args.fifo}" if args.fifo else ""}', flush=True)
+    for pid, (core, command) in meta['busy_before'].items():
+        print(f'   WARNING: busy before the run: pid {pid} at {core} core: {command}')
     runs = {name: [] for name in names}
     started = time.monotonic()
     for rep in range(args.reps):
