@@ -19,6 +19,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
+from vsa_arm_bringup.environment import DISCOVERY_RANGE, PROFILES_FILE, \
+    default_discovery_range
 from vsa_arm_control.config import NAMESPACE, find_params_file
 from vsa_arm_bringup.suite import overrides_file
 from vsa_arm_bringup.supervise import stop_processes
@@ -261,11 +263,23 @@ def node_proc_argv(*args):
 # --- the probe side (in run.py's own process) --------------------------------------
 
 class Ros:
-    """A private context + executor in this process, spun with spin_once."""
+    """A private context + executor in this process, spun with spin_once. Its participant
+    is set up as the suite's own tools are (environment.default_discovery_range); the
+    environment the benchmark's children inherit stays as it was (a variant such as
+    VSA_ARM_TRANSPORT=shm chooses their own)."""
 
     def __init__(self, executor_kind=None):
+        saved = {name: os.environ.get(name) for name in (DISCOVERY_RANGE, PROFILES_FILE)}
+        default_discovery_range()
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        finally:            # rcl and Fast DDS read them when the participant is made
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
         self.executor = make_executor(self.context, executor_kind)
         self.nodes = []
 

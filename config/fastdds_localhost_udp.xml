@@ -25,6 +25,13 @@
         <initialPeersList>
           <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
         </initialPeersList>
+        <discovery_config>
+          <!-- Every participant announces itself every 0.5 s (Fast DDS: every 3 s, after
+               5 announcements in its first 0.5 s). A first exchange that leaves two
+               participants unmatched is then repaired within 0.5 s, not 3 s
+               (benchmarks/discovery_study.py). -->
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
         <metatrafficUnicastLocatorList>
           <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
         </metatrafficUnicastLocatorList>
