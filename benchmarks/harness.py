@@ -19,14 +19,14 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from vsa_arm_bringup.environment import DISCOVERY_RANGE, PROFILES_FILE, \
-    default_discovery_range
+from vsa_arm_bringup.environment import default_discovery_range
 from vsa_arm_control.config import NAMESPACE, find_params_file
 from vsa_arm_bringup.suite import overrides_file
 from vsa_arm_bringup.supervise import stop_processes
 from vsa_arm_control.ros_common import make_executor
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+CHILD_ENVIRONMENT = dict(os.environ)    # as run.py set it, before Ros below converts it
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 PAGE = os.sysconf('SC_PAGE_SIZE')
 
@@ -135,13 +135,13 @@ def machine_state():
 # --- /proc ---------------------------------------------------------------------------
 
 def _processes():
-    """{pid: (state, pgrp, utime + stime [ticks])} of every process now."""
+    """{pid: (state, session id, utime + stime [ticks])} of every process now."""
     out = {}
     for entry in filter(str.isdigit, os.listdir('/proc')):
         try:
             with open(f'/proc/{entry}/stat') as f:
                 fields = f.read().rsplit(')', 1)[1].split()
-            out[int(entry)] = (fields[0], int(fields[2]), int(fields[11]) + int(fields[12]))
+            out[int(entry)] = (fields[0], int(fields[3]), int(fields[11]) + int(fields[12]))
         except (OSError, ValueError, IndexError):
             pass                            # gone meanwhile
     return out
@@ -171,10 +171,11 @@ def busy_processes(window_s=1.0, above_core=0.1):
     return busy
 
 
-def process_group_members(pgrp):
-    """{pid: command line} of the live (not zombie) processes of process group ``pgrp``."""
-    return {pid: command_line(pid) for pid, (state, group, _t) in _processes().items()
-            if group == pgrp and state != 'Z'}
+def session_members(session):
+    """{pid: command line} of the live (not zombie) processes of session ``session`` (each
+    node process the launcher starts has a process group of its own, not a session)."""
+    return {pid: command_line(pid) for pid, (state, sid, _t) in _processes().items()
+            if sid == session and state != 'Z'}
 
 
 def cpu_seconds(pid):
@@ -237,7 +238,7 @@ class Children:
         log = open(os.path.join(self.log_dir, f'{label}.log'), 'ab')
         self.procs[label] = subprocess.Popen(
             argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=dict(os.environ, **(env or {})))
+            env=dict(CHILD_ENVIRONMENT, **(env or {})))
         log.close()
         return self.procs[label]
 
@@ -264,22 +265,15 @@ def node_proc_argv(*args):
 
 class Ros:
     """A private context + executor in this process, spun with spin_once. Its participant
-    is set up as the suite's own tools are (environment.default_discovery_range); the
-    environment the benchmark's children inherit stays as it was (a variant such as
-    VSA_ARM_TRANSPORT=shm chooses their own)."""
+    is set up as the suite's own tools are (environment.default_discovery_range, left in
+    this process's environment: rcl reads it at init, Fast DDS when the first node makes
+    the participant); the benchmark's children get CHILD_ENVIRONMENT instead (a variant
+    such as VSA_ARM_TRANSPORT=shm chooses their own)."""
 
     def __init__(self, executor_kind=None):
-        saved = {name: os.environ.get(name) for name in (DISCOVERY_RANGE, PROFILES_FILE)}
         default_discovery_range()
         self.context = rclpy.context.Context()
-        try:
-            rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        finally:            # rcl and Fast DDS read them when the participant is made
-            for name, value in saved.items():
-                if value is None:
-                    os.environ.pop(name, None)
-                else:
-                    os.environ[name] = value
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.executor = make_executor(self.context, executor_kind)
         self.nodes = []
 

@@ -40,7 +40,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'tools'))
 
 from harness import BENCHMARKS, Context, busy_processes, fmt, machine_state, \
-    process_group_members  # noqa: E402
+    session_members  # noqa: E402
 import loops  # noqa: E402,F401 - registers its benchmarks (this order is the run's)
 import startup  # noqa: E402,F401
 import latency  # noqa: E402,F401
@@ -283,9 +283,10 @@ def run_subprocess(name, args):
             return {'error': f'timeout after {RUN_TIMEOUT} s', 'domain': domain}
         # Whatever of the run's session outlived it (a node process hung in its teardown,
         # orphaned) would load the machine through every later run: named, then killed.
-        leftover = process_group_members(proc.pid)
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, 9)
+        leftover = session_members(proc.pid)
+        for pid in leftover:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, 9)
     try:
         figures = json.loads(out.strip().splitlines()[-1])
     except (IndexError, json.JSONDecodeError):

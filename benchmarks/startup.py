@@ -23,7 +23,8 @@ import subprocess
 import sys
 import time
 
-from harness import fmt, machine_state, node_proc_argv, raw_recorder, register
+from harness import CHILD_ENVIRONMENT, fmt, machine_state, node_proc_argv, raw_recorder, \
+    register
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
 from vsa_arm_bringup.suite import group_command, process_groups
@@ -148,7 +149,7 @@ def starvation_cli(ctx, every=3.0, env=None):
                 [os.path.join(BIN, 'vsa_arm'), 'status']
             k += 1
             running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
-                                            stderr=subprocess.DEVNULL))
+                                            stderr=subprocess.DEVNULL, env=CHILD_ENVIRONMENT))
     wall.append(time.time())
     for p in running:
         p.wait(60)

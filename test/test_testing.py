@@ -23,6 +23,9 @@ import pytest
 
 from vsa_arm_bringup.environment import default_discovery_range, describe
 from vsa_arm_bringup.testing import RosHarness, reserved_domain
+from vsa_arm_control.config import find_params_file
+
+PROFILE = str(find_params_file('fastdds_localhost_udp.xml'))
 
 OTHER_RUN = """
 from vsa_arm_bringup.testing import reserved_domain
@@ -59,7 +62,8 @@ def test_another_process_gets_another_domain_while_one_is_held():
 
 def test_the_run_and_each_harness_have_their_own_reserved_domain(run_domain_id):
     assert os.environ['ROS_DOMAIN_ID'] == str(run_domain_id)
-    assert describe().endswith('discovery range LOCALHOST (UDP only)')
+    if not os.environ.get('VSA_ARM_TRANSPORT') and not os.environ.get('RMW_IMPLEMENTATION'):
+        assert describe().endswith('discovery range LOCALHOST (UDP only)')
     assert not port_free(PORT_BASE + run_domain_id)
     with RosHarness() as ros:
         assert ros.domain_id != run_domain_id
@@ -102,9 +106,12 @@ def test_discovery_range_default(environ, expected):
     ({'ROS_LOCALHOST_ONLY': '1'}, None),
     ({'VSA_ARM_TRANSPORT': 'shm'}, 'LOCALHOST'),
     ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml'}, 'LOCALHOST'),
-    ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/x/fastdds_localhost_udp.xml',   # inherited, with
-      'ROS_AUTOMATIC_DISCOVERY_RANGE': ''}, 'SYSTEM_DEFAULT'),             # a range reset
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine/fastdds_localhost_udp.xml'}, 'LOCALHOST'),
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': PROFILE,                   # inherited, with the
+      'ROS_AUTOMATIC_DISCOVERY_RANGE': ''}, 'SYSTEM_DEFAULT'),     # range reset
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': ''}, 'SYSTEM_DEFAULT'),
     ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, 'LOCALHOST'),
+    ({'RMW_IMPLEMENTATION': ''}, 'SYSTEM_DEFAULT'),
 ])
 def test_localhost_is_udp_only_by_default(environ, expected):
     environ = dict(environ)
@@ -120,9 +127,23 @@ def test_localhost_is_udp_only_by_default(environ, expected):
         assert '<address>127.0.0.1</address>' in text
     else:
         assert profile == mine
+        assert not describe(environ).endswith('(UDP only)')
     before = dict(environ)
     default_discovery_range(environ)                       # a child process does it again
     assert environ == before
+
+
+def test_shm_turns_an_inherited_conversion_back():
+    environ = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    default_discovery_range(environ)                       # a parent's
+    environ['VSA_ARM_TRANSPORT'] = 'shm'
+    default_discovery_range(environ)
+    assert environ == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'VSA_ARM_TRANSPORT': 'shm'}
+    assert describe(environ).endswith('discovery range LOCALHOST')
+    mine = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT', 'VSA_ARM_TRANSPORT': 'shm',
+            'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml'}
+    default_discovery_range(theirs := dict(mine))          # a user's own: left alone
+    assert theirs == mine
 
 
 def test_an_unknown_transport_is_refused():

@@ -35,8 +35,10 @@ def default_discovery_range(environ=None):
     """Localhost-only discovery when the user chose no range, over UDP only unless
     VSA_ARM_TRANSPORT=shm (LOCALHOST becomes SYSTEM_DEFAULT + the package's profile).
 
-    ``environ`` defaults to os.environ. Returns the range now in force
-    ('' when ROS_LOCALHOST_ONLY decides). ValueError for an unknown VSA_ARM_TRANSPORT.
+    ``environ`` defaults to os.environ. Idempotent, so a child process may call it
+    again; VSA_ARM_TRANSPORT=shm in an environment this function converted (a
+    parent's) turns it back to LOCALHOST. Returns the range now in force ('' when
+    ROS_LOCALHOST_ONLY decides). ValueError for an unknown VSA_ARM_TRANSPORT.
     """
     environ = os.environ if environ is None else environ
     transport = environ.get(TRANSPORT) or 'udp'
@@ -45,13 +47,30 @@ def default_discovery_range(environ=None):
                          f'{transport!r}')
     if not environ.get(DISCOVERY_RANGE) and not environ.get(LOCALHOST_ONLY):
         environ[DISCOVERY_RANGE] = 'LOCALHOST'
-    if transport == 'udp' and environ.get(DISCOVERY_RANGE) == 'LOCALHOST' \
-            and environ.get(PROFILES_FILE, LOCALHOST_UDP_PROFILE).endswith(LOCALHOST_UDP_PROFILE) \
-            and environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
-        from vsa_arm_control.config import find_params_file
+    profile = environ.get(PROFILES_FILE)
+    ours = _package_profile()
+    fast_dds = (environ.get('RMW_IMPLEMENTATION') or 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp'
+    if transport == 'udp' and environ.get(DISCOVERY_RANGE) == 'LOCALHOST' and fast_dds \
+            and (not profile or _same_file(profile, ours)):
         environ[DISCOVERY_RANGE] = 'SYSTEM_DEFAULT'
-        environ[PROFILES_FILE] = str(find_params_file(LOCALHOST_UDP_PROFILE))
+        environ[PROFILES_FILE] = ours
+    elif transport == 'shm' and environ.get(DISCOVERY_RANGE) == 'SYSTEM_DEFAULT' \
+            and profile and _same_file(profile, ours):
+        environ[DISCOVERY_RANGE] = 'LOCALHOST'
+        del environ[PROFILES_FILE]
     return environ.get(DISCOVERY_RANGE, '')
+
+
+def _package_profile() -> str:
+    from vsa_arm_control.config import find_params_file
+    return str(find_params_file(LOCALHOST_UDP_PROFILE))
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def domain_id(environ=None) -> str:
@@ -64,7 +83,7 @@ def describe(environ=None) -> str:
     """'ROS_DOMAIN_ID=N, discovery range R' for messages about what was (not) seen."""
     environ = os.environ if environ is None else environ
     if environ.get(DISCOVERY_RANGE) == 'SYSTEM_DEFAULT' \
-            and environ.get(PROFILES_FILE, '').endswith(LOCALHOST_UDP_PROFILE):
+            and _same_file(environ.get(PROFILES_FILE) or '', _package_profile()):
         return f'{DOMAIN_ID}={domain_id(environ)}, discovery range LOCALHOST (UDP only)'
     scope = environ.get(DISCOVERY_RANGE) or (
         f'{LOCALHOST_ONLY}={environ[LOCALHOST_ONLY]}' if environ.get(LOCALHOST_ONLY)

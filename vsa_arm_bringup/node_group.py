@@ -54,7 +54,11 @@ def main(argv=None):
             return 0                              # the launcher called it off
     except KeyboardInterrupt:
         return 0
-    default_discovery_range()       # as the launcher's, when started alone
+    try:
+        default_discovery_range()   # as the launcher's, when started alone
+    except ValueError as bad:
+        print(f'node_group: {bad}', file=sys.stderr)
+        return 2
     spin_nodes([lambda context, n=name, c=cls: c(node_name=n, context=context)
                 for name, cls in classes], args=argv[split:] or None)
     return 0

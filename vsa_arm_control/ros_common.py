@@ -112,18 +112,20 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         signal.signal(signal.SIGTERM, signal.SIG_DFL)     # the kernel's: no handler needed
         signal.signal(signal.SIGALRM, signal.SIG_DFL)
         signal.alarm(TEARDOWN_BOUND_S)
-        if executor is not None:
-            executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        # The nodes go while the interpreter still runs: frozen, they would outlive
-        # the extension modules (nanobind then reports ruckig's objects leaked).
-        nodes.clear()
-        executor = node = None
-        gc.unfreeze()
-        gc.collect()
-        signal.alarm(0)
+        try:
+            if executor is not None:
+                executor.shutdown()
+            for node in nodes:
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            # The nodes go while the interpreter still runs: frozen, they would outlive
+            # the extension modules (nanobind then reports ruckig's objects leaked).
+            nodes.clear()
+            executor = node = None
+            gc.unfreeze()
+            gc.collect()
+        finally:
+            signal.alarm(0)
 
 
 # --- parameters --------------------------------------------------------------
