@@ -134,13 +134,19 @@ def machine_state():
 
 # --- /proc ---------------------------------------------------------------------------
 
+def stat_fields(pid):
+    """The fields of /proc/<pid>/stat after the command name: state is [0], the
+    session id [3], utime and stime [11] and [12] (ticks)."""
+    with open(f'/proc/{pid}/stat') as f:
+        return f.read().rsplit(')', 1)[1].split()
+
+
 def _processes():
     """{pid: (state, session id, utime + stime [ticks])} of every process now."""
     out = {}
     for entry in filter(str.isdigit, os.listdir('/proc')):
         try:
-            with open(f'/proc/{entry}/stat') as f:
-                fields = f.read().rsplit(')', 1)[1].split()
+            fields = stat_fields(entry)
             out[int(entry)] = (fields[0], int(fields[3]), int(fields[11]) + int(fields[12]))
         except (OSError, ValueError, IndexError):
             pass                            # gone meanwhile
@@ -163,7 +169,7 @@ def busy_processes(window_s=1.0, above_core=0.1):
     time.sleep(window_s)
     after, dt = _processes(), time.monotonic() - t0
     busy = {}
-    for pid, (_state, _pgrp, ticks) in after.items():
+    for pid, (_state, _session, ticks) in after.items():
         if pid in before and pid != os.getpid():
             core = (ticks - before[pid][2]) / CLK_TCK / dt
             if core > above_core:
@@ -180,8 +186,7 @@ def session_members(session):
 
 def cpu_seconds(pid):
     """User + system CPU seconds of a process (its threads included)."""
-    with open(f'/proc/{pid}/stat') as f:
-        fields = f.read().rsplit(')', 1)[1].split()
+    fields = stat_fields(pid)
     return (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
 
 
