@@ -400,7 +400,7 @@ class CycleStats:
         cycles0, _, start = self._window
         if start is None:
             return self.rate
-        span = (self.last or start) - start
+        span = self.window_s
         return (self.cycles - cycles0) / span if span > 0 else 0.0
 
     def cycle(self, now):
