@@ -75,7 +75,11 @@ def hung_teardown(bound_s):
     """A node process whose destroy_node hangs in native code, once it says so."""
     proc = subprocess.Popen([sys.executable, '-c', HANGS, str(bound_s)], stdout=subprocess.PIPE,
                             text=True)
-    assert proc.stdout.readline().strip() == 'tearing down'
+    line = proc.stdout.readline().strip()
+    if line != 'tearing down':
+        proc.kill()
+        proc.wait()
+    assert line == 'tearing down'
     return proc
 
 
