@@ -32,6 +32,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PROFILE = os.path.join(os.path.dirname(HERE), 'config', 'fastdds_localhost_udp.xml')
@@ -49,7 +50,7 @@ seen = set()
 def first(msg):
     if msg.data not in seen:
         seen.add(msg.data)
-        print(time.time() - msg.data, flush=True)
+        print(msg.data, time.time() - msg.data, flush=True)
 
 node.create_subscription(Float64, 'discovery_study', first, 10)
 print('ready', flush=True)
@@ -114,10 +115,15 @@ def run_arm(arm, trials, domain, profiles):
             raise RuntimeError('the subscriber did not start')
         seconds = []
         for _ in range(trials):
+            started = time.time()
             pub = subprocess.Popen([sys.executable, '-c', PUBLISHER],
                                    env=environment(pub_setup, domain, profiles))
-            ready, _, _ = select.select([sub.stdout], [], [], 9.0)
-            seconds.append(round(max(float(sub.stdout.readline()), 0.0), 3) if ready else None)
+            seconds.append(None)
+            while select.select([sub.stdout], [], [], 9.0)[0]:
+                made, delay = map(float, sub.stdout.readline().split())
+                if made >= started:             # not a late sample of an earlier trial
+                    seconds[-1] = round(max(delay, 0.0), 3)
+                    break
             pub.wait(30)
         return seconds
     finally:
