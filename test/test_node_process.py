@@ -2,13 +2,18 @@
 nodes are built, what the process holds is frozen out of the cyclic garbage collector
 (gc.freeze: a full collection then never walks the modules and nodes of the start, which
 otherwise stalls every thread of the process with the GIL held), and SIGINT ends it
-cleanly, the nodes destroyed, exit 0; a teardown that hangs in native code (as Fast
-DDS can in destroy_node), where no Python handler runs, still ends: at once on SIGTERM,
-and by itself after TEARDOWN_BOUND_S (SIGALRM)."""
+cleanly, the nodes destroyed, exit 0; a node holding hardware releases it
+(``release_hardware``) before any node's teardown starts; a teardown that hangs in
+native code (as Fast DDS can in destroy_node), where no Python handler runs, still
+ends: at once on SIGTERM, and by itself after TEARDOWN_BOUND_S (SIGALRM). The same
+bound holds vsa_arm_launch's own teardown: Ctrl-C again, or its bound, ends it."""
 
+import os
 import signal
 import subprocess
 import sys
+
+from vsa_arm_bringup.testing import reserved_domain
 
 PROBE = '''
 import gc, os, signal
@@ -67,20 +72,30 @@ class Hangs(Node):
         libc.pthread_mutex_lock(mutex)         # locked by this thread already: never returns
         return super().destroy_node()
 
-ros_common.spin_nodes([Hangs], [])
+class HoldsHardware(Node):          # after Hangs: its destroy_node is never reached
+    def __init__(self, context=None):
+        super().__init__('hardware_probe', context=context)
+
+    def release_hardware(self):
+        print('released', flush=True)
+
+ros_common.spin_nodes([Hangs, HoldsHardware], [])
 '''
 
 
 def hung_teardown(bound_s):
-    """A node process whose destroy_node hangs in native code, once it says so."""
+    """A node process whose destroy_node hangs in native code, once it says so; and the
+    lines it printed until then."""
     proc = subprocess.Popen([sys.executable, '-c', HANGS, str(bound_s)], stdout=subprocess.PIPE,
                             text=True)
-    line = proc.stdout.readline().strip()
-    if line != 'tearing down':
+    lines = []
+    while not lines or lines[-1] not in ('tearing down', ''):
+        lines.append(proc.stdout.readline().strip())
+    if lines[-1] != 'tearing down':
         proc.kill()
         proc.wait()
-    assert line == 'tearing down'
-    return proc
+    assert lines[-1] == 'tearing down', lines
+    return proc, lines
 
 
 def ended(proc, timeout):
@@ -92,12 +107,65 @@ def ended(proc, timeout):
         return 'still running'
 
 
+def test_hardware_is_released_before_any_teardown_starts():
+    proc, lines = hung_teardown(bound_s=120)
+    proc.kill()
+    proc.wait()
+    assert lines == ['released', 'tearing down']
+
+
 def test_a_hung_teardown_ends_at_once_on_sigterm():
-    proc = hung_teardown(bound_s=120)
+    proc, _ = hung_teardown(bound_s=120)
     proc.send_signal(signal.SIGTERM)
     assert ended(proc, timeout=20) == -signal.SIGTERM
 
 
 def test_a_hung_teardown_ends_by_itself_after_its_bound():
-    proc = hung_teardown(bound_s=1)
+    proc, _ = hung_teardown(bound_s=1)
+    assert ended(proc, timeout=30) == -signal.SIGALRM
+
+
+LAUNCHER_HANGS = '''
+import ctypes, sys
+from vsa_arm_bringup import launch
+from vsa_arm_control import ros_common
+
+ros_common.TEARDOWN_BOUND_S = int(sys.argv[1])
+libc = ctypes.CDLL(None)
+mutex = ctypes.create_string_buffer(64)
+
+def hangs(node):                   # the launcher's own node, destroyed last
+    print('tearing down', flush=True)
+    libc.pthread_mutex_lock(mutex)
+    libc.pthread_mutex_lock(mutex)
+
+launch.MonitorNode.destroy_node = hangs
+sys.exit(launch.main(['--quiet', '--layout', 'single', '--duration', '0.5',
+                      '--discovery-wait', '0']))
+'''
+
+
+def hung_launcher(bound_s):
+    """vsa_arm_launch (the suite in its process, for 0.5 s) whose own node's teardown
+    hangs in native code, once it says so."""
+    with reserved_domain() as domain_id:
+        proc = subprocess.Popen([sys.executable, '-c', LAUNCHER_HANGS, str(bound_s)],
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                env={**os.environ, 'ROS_DOMAIN_ID': str(domain_id)})
+        line = ''
+        for line in proc.stdout:
+            if line.strip() == 'tearing down':
+                return proc
+        proc.wait()
+        raise AssertionError(f'the launcher ended ({proc.returncode}) before its teardown')
+
+
+def test_a_hung_launcher_teardown_ends_on_a_second_ctrl_c():
+    proc = hung_launcher(bound_s=120)
+    proc.send_signal(signal.SIGINT)
+    assert ended(proc, timeout=20) == -signal.SIGINT
+
+
+def test_a_hung_launcher_teardown_ends_by_itself_after_its_bound():
+    proc = hung_launcher(bound_s=1)
     assert ended(proc, timeout=30) == -signal.SIGALRM

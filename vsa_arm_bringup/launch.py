@@ -83,7 +83,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from vsa_arm_control.config import NAMESPACE, find_params_file
 from vsa_arm_control.model import JOINTS
-from vsa_arm_control.ros_common import EXECUTOR_ENV, PolledInputs, make_executor
+from vsa_arm_control.ros_common import EXECUTOR_ENV, PolledInputs, bounded_teardown, \
+    make_executor, release_hardware
 
 from .client import ArmClient, ArmError
 from .environment import DOMAIN_ID, default_discovery_range, domain_id
@@ -373,17 +374,19 @@ def main(argv=None):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
+            release_hardware(nodes)       # one process: the bridge quick-stops first
             if recorder is not None:
                 recorder.close()
                 report(recorder.summary([client.resolve_node(s.name) for s in specs]))
         finally:
             if running is not None:
                 running.stop()
-        if executor is not None:
-            executor.shutdown()
-        for node in reversed(nodes):      # the bridge before drive_sim (its quick stop)
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        with bounded_teardown(interrupt=True):    # Ctrl-C again ends a hung teardown
+            if executor is not None:
+                executor.shutdown()
+            for node in reversed(nodes):  # the bridge before drive_sim (its quick stop)
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
         if sys.stdout.isatty():
             print()
     return code

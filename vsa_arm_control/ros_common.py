@@ -4,6 +4,7 @@ Only conversion and wiring lives here; the physics and control are in the pure
 modules (model, decoupler, pid, vsa_arm_sim.plant).
 """
 
+import contextlib
 import gc
 import math
 import os
@@ -24,7 +25,7 @@ from .ros_parameters import declare_schema
 from .wire import JointStateData, UnsupportedEncapsulation, decode_joint_state
 
 EXECUTOR_ENV = 'VSA_ARM_EXECUTOR'
-TEARDOWN_BOUND_S = 10       # a node process's teardown longer than this is ended (SIGALRM)
+TEARDOWN_BOUND_S = 10       # a process's ROS teardown longer than this is ended (SIGALRM)
 
 # --- executors and main() ----------------------------------------------------
 
@@ -68,13 +69,10 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
     are built, what the process holds is frozen out of the cyclic garbage
     collector (``freeze_startup_heap``).
 
-    The teardown runs in rcl and Fast DDS, where no Python signal handler can
-    run, and Fast DDS 2.14 can deadlock there (destroy_node spinning in
-    DomainParticipant::set_listener while its discovery thread waits for a
-    lock). So from the start of the teardown a SIGTERM (the launcher's second
-    step, or the launcher's death) ends the process at once, and a teardown
-    still running after TEARDOWN_BOUND_S ends by SIGALRM: a hung process is
-    never left behind.
+    On the way out each node that holds something outside ROS lets go of it
+    first (``release_hardware``: the hardware bridge quick-stops its drives), then
+    ROS is torn down under ``bounded_teardown``: a teardown that hangs in rcl
+    or Fast DDS ends, and the drives were stopped before it started.
     """
     stop = []
 
@@ -109,10 +107,8 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)     # the kernel's: no handler needed
-        signal.signal(signal.SIGALRM, signal.SIG_DFL)
-        signal.alarm(TEARDOWN_BOUND_S)
-        try:
+        with bounded_teardown():
+            release_hardware(nodes)
             if executor is not None:
                 executor.shutdown()
             for node in nodes:
@@ -124,8 +120,45 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
             executor = node = None
             gc.unfreeze()
             gc.collect()
-        finally:
-            signal.alarm(0)
+
+
+def release_hardware(nodes):
+    """Call ``release_hardware()`` on each node that has one, before any ROS teardown: a node
+    that holds hardware (the hardware bridge: drives quick-stopped, bus closed) lets go
+    of it in Python, under the bus's own timeouts, before rcl's teardown can hang. Each
+    one runs even if an earlier one raised (logged)."""
+    for node in nodes:
+        release = getattr(node, 'release_hardware', None)
+        if release is None:
+            continue
+        try:
+            release()
+        except Exception as exc:  # noqa: BLE001 - the others must still let go
+            node.get_logger().error(f'release_hardware failed: {exc!r}')
+
+
+@contextlib.contextmanager
+def bounded_teardown(interrupt=False):
+    """A block of ROS teardown that cannot leave a hung process behind.
+
+    rcl and Fast DDS tear down in native code, where no Python signal handler
+    runs, and Fast DDS 2.14 can deadlock there (destroy_node spinning in
+    DomainParticipant::set_listener while its discovery thread waits for a
+    lock). Inside the block a SIGTERM (a launcher's second step, or its death)
+    ends the process at once, and so does a SIGINT with ``interrupt`` (a
+    launcher: Ctrl-C again); a block still running after TEARDOWN_BOUND_S [s]
+    ends it by SIGALRM. The handlers before it are back after it.
+    """
+    ended_by_kernel = (signal.SIGTERM, signal.SIGALRM) + ((signal.SIGINT,) if interrupt else ())
+    before = {signum: signal.signal(signum, signal.SIG_DFL) for signum in ended_by_kernel}
+    signal.alarm(TEARDOWN_BOUND_S)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        for signum, handler in before.items():
+            if handler is not None:        # None: not set from Python, nothing to restore
+                signal.signal(signum, handler)
 
 
 # --- parameters --------------------------------------------------------------

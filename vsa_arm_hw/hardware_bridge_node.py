@@ -83,7 +83,7 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
             self.bus.configure(self.values['boot_timeout'])
         except Exception as exc:  # noqa: BLE001 - ConfigureError, CAN/OS errors: report any
             self.get_logger().error(f'configure failed: {exc}')
-            self._release()
+            self.release_hardware()
             return FAILURE
         self.get_logger().info(f'configured: drives {list(self.config.node_ids)}, '
                                f'{self.config.command_mode} mode, SYNC at {self.config.rate:g} Hz')
@@ -105,12 +105,15 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
         return SUCCESS
 
     def on_cleanup(self, state):
-        self._release()
+        self.release_hardware()
         return SUCCESS
 
     on_shutdown = on_error = on_cleanup
 
-    def _release(self):
+    def release_hardware(self):
+        """Quick-stop the drives and close the bus (idempotent). spin_nodes calls it
+        before any ROS teardown (ros_common.release_hardware), so no hang there keeps the
+        drives running."""
         self._active = False
         if self.bus is not None:
             halted = self.bus.shutdown()
@@ -119,7 +122,7 @@ class HardwareBridgeNode(PolledInputs, LifecycleNode):
             self.bus = None
 
     def destroy_node(self):
-        self._release()         # SIGINT / SIGTERM end here (spin_nodes): drives quick-stopped
+        self.release_hardware()     # idempotent: spin_nodes released it already
         self.reports.stop()
         return super().destroy_node()
 
