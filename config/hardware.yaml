@@ -76,9 +76,15 @@
 # through joint_velocity_filter_tau (30 ms: a pole at 33 rad/s) and the drives' CSP loop
 # (below: p 150, d 6 -> ~49 rad/s) or the PIDs over a 2 ms bus cycle. The decoupler bounds
 # the damping it injects by that bandwidth (docs/control.md).
+# In position mode the bridge moves each drive's target at most at limits.acceleration
+# (below): the damping keeps its motor_torque_reserve (0.3) of that, not of the 96 rad/s^2
+# the motor torque gives. Asked more, the bridge's shaping lags the damping loop, and a
+# large disturbance (a host stalled for 0.1 s during a move) settled into a lasting
+# +-0.35 rad oscillation (docs/hardware.md).
 /vsa_arm/decoupler:
   ros__parameters:
     motor_bandwidth: 33.0           # rad/s
+    motor_acceleration_limit: 40.0  # rad/s^2, = the bridge's limits.acceleration
 
 # The simulated rig (vsa_arm_launch --hardware --simulated-drives): the same facts as above,
 # with encoders that start at arbitrary counts, so the bridge's zeroing is exercised.

@@ -57,6 +57,7 @@
     min_tension: 3.0                # N each tendon keeps at the commanded equilibrium
     torque_margin: 0.1              # N m of spring torque kept free for feedback
     motor_torque_reserve: 0.3       # fraction of the motor torque kept for motion
+    motor_acceleration_limit: 0.0   # rad/s^2, the drives' target limit (0 = none)
     stiffness_relax_rate: 0.5       # N m/rad/s, a raised K is given back this slowly
     feedforward_filter_time: 0.02   # s, low-pass of the inertial feed-forward
     deflection_budget: 0.1          # rad, M a / K the reference acceleration may ask

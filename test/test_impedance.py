@@ -2,7 +2,9 @@
 
 The commanded spring torque is clipped to the taut window; beyond what the
 motors hold the equilibrium yields to the link; the bounded damping keeps the
-damping torque below M phi''_max whatever the oscillation's phase; the load
+damping torque below M phi''_max whatever the oscillation's phase, phi''_max
+being the reserve of the motor's torque over its inertia or of the drives'
+acceleration limit, whichever is lower; the load
 integral learns a load at rest, not a swing, a push beyond its band or a joint
 held outside its limits, and never shifts the equilibrium faster than its
 rate limit; the motor feed-forward is the spring load at the commanded
@@ -58,6 +60,18 @@ def test_bounded_damping_never_exceeds_what_the_motors_follow(phase):
         assert 0.0 <= d <= d_inj
         assert d * amplitude <= m * acc * (1 + 1e-9) or d == d_inj
     assert bounded_damping(d_inj, K, m, 0.0, 0.01, acc) == d_inj
+
+
+def test_the_equilibrium_acceleration_is_the_reserve_of_the_slower_motor_limit():
+    act = P.actuator
+    gear = act.motor_pulley_radius / act.joint_pulley_radius          # 0.5
+    torque_bound = act.motor_torque_limit / act.motor_inertia        # 96 rad/s^2
+    assert equilibrium_acceleration_max(P, 0.3) == pytest.approx(0.3 * torque_bound * gear)
+    # the drives' target shaping (the bridge's limits.acceleration) is slower: it bounds
+    assert equilibrium_acceleration_max(P, 0.3, 40.0) == pytest.approx(0.3 * 40.0 * gear)
+    # a limit above what the torque gives changes nothing
+    assert equilibrium_acceleration_max(P, 0.3, 500.0) == pytest.approx(
+        0.3 * torque_bound * gear)
 
 
 def test_the_load_integral_learns_a_load_not_a_swing_nor_a_push():

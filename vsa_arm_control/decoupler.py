@@ -123,7 +123,8 @@ class Decoupler:
         self._body = ArmDynamics(p)
         (m11, _), (_, m22) = self._body.mass_matrix(0.0)
         self._inertia_max = (m11, m22)       # kg m^2, M_jj at q2 = 0 (the largest)
-        self._phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve)
+        self._phi_acc_max = equilibrium_acceleration_max(p, cfg.motor_torque_reserve,
+                                                         cfg.motor_acceleration_limit)
         # sigma'' = K'' / (2 a Rs RJ^2), eq. 12
         self._stiffness_per_sum = 2.0 * p.spring.a * p.actuator.motor_pulley_radius * rj * rj
 

@@ -71,6 +71,10 @@ CONFIG_SCHEMA = Schema([
           high=100.0),
     Param('motor_torque_reserve', 0.3, 'fraction of the motor torque limit kept for motion '
           '(the rest may hold spring tension)', low=0.0, high=0.9),
+    Param('motor_acceleration_limit', 0.0, 'the most the drives let a motor target '
+          'accelerate (the hardware bridge\'s limits.acceleration in position mode); the '
+          'damping asks at most motor_torque_reserve of it (or of the motor torque limit over '
+          'the motor inertia, if lower); 0 = no such limit', 'rad/s^2', low=0.0, high=1e4),
     Param('trajectory.max_velocity', list(_LIMITS.velocity), 'joint velocity limits',
           'rad/s', low=0.01, high=20.0, length=2),
     Param('trajectory.max_acceleration', list(_LIMITS.acceleration),
@@ -125,6 +129,7 @@ class DecouplerConfig:
     deflection_budget: float = 0.1         # rad
     jerk_time: float = 0.1                 # s
     motor_torque_reserve: float = 0.3      # fraction of the motor torque limit
+    motor_acceleration_limit: float = 0.0  # rad/s^2, the drives' target limit; 0 = none
     yield_time: float = 0.2                # s
     limits: Limits = field(default_factory=Limits)
     setpoint_timeout: float = 0.0          # s, 0 = latch

@@ -48,13 +48,18 @@ def injected_damping(k, m_jj, passive, zeta, motor_bandwidth) -> float:
     return max(2.0 * zeta_j * math.sqrt(k * m_jj) - passive, 0.0)
 
 
-def equilibrium_acceleration_max(params: ArmParams, torque_reserve: float) -> float:
-    """Fastest the commanded equilibrium may accelerate [rad/s^2]: the motors' torque
-    reserve over their inertia, times Rs / RJ (the equilibrium moves by that much of
-    the motor angle)."""
+def equilibrium_acceleration_max(params: ArmParams, torque_reserve: float,
+                                 motor_acceleration_limit: float = 0.0) -> float:
+    """Fastest the commanded equilibrium may accelerate [rad/s^2]: the reserve fraction
+    of the fastest the motors can accelerate (their torque over their inertia, or
+    ``motor_acceleration_limit`` [rad/s^2] when lower and > 0: what the drives' target
+    shaping allows), times Rs / RJ (the equilibrium moves by that much of the motor
+    angle)."""
     act = params.actuator
-    return torque_reserve * act.motor_torque_limit / act.motor_inertia * \
-        act.motor_pulley_radius / act.joint_pulley_radius
+    motor_max = act.motor_torque_limit / act.motor_inertia
+    if motor_acceleration_limit > 0.0:
+        motor_max = min(motor_max, motor_acceleration_limit)
+    return torque_reserve * motor_max * act.motor_pulley_radius / act.joint_pulley_radius
 
 
 def bounded_damping(d_inj, k, m_jj, e, de, phi_acc_max) -> float:
