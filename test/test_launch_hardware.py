@@ -8,6 +8,9 @@ Pins:
   (drive_sim/joint_states); SIGTERM stops it with exit 0, the bridge's quick
   stop confirmed by every drive (drive_sim stops after the bridge);
 - the same in effort mode in one process (the PIDs run, a virtual bus);
+- the control process stopped for 0.2-0.4 s during a move (the bridge holding
+  its targets once motor_setpoint is older than the rig's 0.1 s): the arm
+  still settles at the target, it does not keep oscillating;
 - process layout: simulated drives start before the bridge and stop after it;
 - options that need --hardware, or do not fit it, are refused; --bridge-param
   values reach the bridge over everything else;
@@ -38,9 +41,10 @@ WAIT = 60.0    # s, bounds a failure only
 CI_OPTIONS = [a for k, v in CI_TIMING.items() for a in ('--bridge-param', f'{k}:={v}')]
 
 
-def launch_and_move(*options, target=None, then=None):
-    """Launch with ``options``, move to ``target``, ``then(env)`` if given, SIGTERM; (exit
-    code, log, q of the bridge, q simulated)."""
+def launch_and_move(*options, target=None, then=None, stiffness=None, during=None):
+    """Launch with ``options`` (at ``stiffness`` {joint: K}, if given), move to ``target``
+    (``during(launcher)`` right after the setpoint, if given), ``then(env)`` if given,
+    SIGTERM; (exit code, log, q of the bridge, q simulated)."""
     target = target or {'shoulder': 0.4, 'elbow': -0.3}
     with contextlib.ExitStack() as stack:
         domain_id = stack.enter_context(reserved_domain())
@@ -56,7 +60,11 @@ def launch_and_move(*options, target=None, then=None):
             arm.wait_until_ready()
             # the decoupler runs on the bridge's states (a setpoint before them is ignored)
             assert arm.spin_until(arm.decoupler_status), 'no decoupler/status'
+            if stiffness is not None:
+                assert all(r.successful for r in arm.set_stiffness(stiffness))
             arm.send_setpoint(target)
+            if during is not None:
+                during(arm, proc)
             reached = arm.wait_until_at(target, tol=0.01, timeout=30.0)
             q_bridge = arm.positions()
             truth = arm.spin_until(lambda: arm.latest('drive_sim/joint_states', JointState))
@@ -94,6 +102,44 @@ def test_hardware_launch_in_one_process_in_effort_mode():
     assert '(one process, hardware (simulated drives), effort mode)' in log
     assert q_sim == pytest.approx(target, abs=0.02)
     assert 'drives quick-stopped, bus closed' in log, log[-3000:]
+
+
+def child_with_node(pid, node):
+    """The PID of launcher ``pid``'s child process that runs ``node``."""
+    for entry in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                parent = int(f.read().rsplit(')', 1)[1].split()[1])
+            with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                argv = f.read().decode().split('\0')
+        except (OSError, IndexError, ValueError):
+            continue
+        if parent == pid and any(a.startswith(f'{node}=') for a in argv):
+            return int(entry)
+    raise AssertionError(f'no child of {pid} runs {node}')
+
+
+@pytest.mark.parametrize('stall_s', [0.2, 0.3, 0.4])
+def test_a_stalled_control_process_during_a_move_still_settles(stall_s):
+    """The control process (the decoupler) stopped for stall_s 0.1 s into a move, the
+    bridge and the drives running on: the arm settles at the target. With the damping
+    asking more than the bridge's target acceleration limit it kept oscillating by
+    +-0.4 rad in about one run in five (docs/hardware.md)."""
+    def stall(arm, launcher):
+        control = child_with_node(launcher.pid, 'decoupler')
+        arm.spin_until(lambda: False, 0.1)
+        os.kill(control, signal.SIGSTOP)
+        try:
+            arm.spin_until(lambda: False, stall_s)
+        finally:
+            os.kill(control, signal.SIGCONT)
+    target = {'shoulder': 0.4, 'elbow': 0.2}
+    # the rig's command_timeout: a stall beyond it makes the bridge hold the targets
+    code, log, _q, q_sim = launch_and_move('--bridge-param', 'command_timeout:=0.1',
+                                           target=target, during=stall,
+                                           stiffness={'shoulder': 5.0, 'elbow': 5.0})
+    assert code == 0, log[-3000:]
+    assert q_sim == pytest.approx(target, abs=0.02)
 
 
 def vsa_arm(env, *argv):
