@@ -79,7 +79,7 @@
 # In position mode the bridge moves each drive's target at most at limits.acceleration
 # (below): the damping keeps its motor_torque_reserve (0.3) of that, not of the 96 rad/s^2
 # the motor torque gives. Asked more, the bridge's shaping lags the damping loop, and a
-# large disturbance (a host stalled for 0.1 s during a move) settled into a lasting
+# large disturbance (a host stalled for 0.15 s during a move) settled into a lasting
 # +-0.35 rad oscillation (docs/hardware.md).
 /vsa_arm/decoupler:
   ros__parameters:

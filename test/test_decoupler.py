@@ -7,7 +7,8 @@ limits are refused; an infeasible K_d is raised (and flagged) into the
 interval that keeps both tendons at the minimum tension, and a later higher
 K_d is used as it is (the load's floor does not add to it); a load it does not
 model is learnt by the integral, clamped, and not during a swing; the damping
-it injects follows the design rule and is bounded; a push the motors cannot
+it injects follows the design rule and is bounded (by the motors' torque, or
+the drives' acceleration limit when lower); a push the motors cannot
 hold makes the reference slip with the arm, and a long one is given way to; a
 setpoint timeout holds the reference where it is; new settings take effect
 in what it derives from them (the feasible interval).
@@ -273,3 +274,27 @@ def test_new_settings_change_the_feasible_interval_as_the_functions_say():
     expected = feasible_stiffness(P, 1.4, min_stretch(P, 12.0), dl_max)
     assert core.feasible_interval(1.0) == expected != before
     assert expected[0] > before[0]              # more margin: a stiffer least K
+
+
+def test_a_drive_acceleration_limit_scales_the_bounded_damping_and_configure_applies_it():
+    """A fast swing (q_dot = 3 rad/s at K = 5, where the damping is bounded): the motor
+    targets move from their rest values by the bounded damping torque over K, so a
+    motor_acceleration_limit of 40 rad/s^2 scales that move by 0.3 * 40 * Rs / RJ over
+    0.3 * tau_max / J * Rs / RJ; configure() applies it as the constructor does."""
+    def targets(config, q_dot, configure=None):
+        core = Decoupler(P, config)
+        if configure is not None:
+            core.configure(configure)
+        core.stiffness_requested = [5.0, 5.0]
+        core.start(0.0, [0.3, -0.2], [0.6, 0.4, 0.5, 0.5])
+        core.update(0.002, [0.3, -0.2], [0.0, 0.0])
+        return core.update(0.004, [0.3, -0.2], [q_dot, 0.0])[0].theta
+    plain = DecouplerConfig()
+    limited = replace(plain, motor_acceleration_limit=40.0)
+    act = P.actuator
+    ratio = 40.0 / (act.motor_torque_limit / act.motor_inertia)
+    move = [a - b for a, b in zip(targets(plain, 3.0), targets(plain, 0.0))]
+    move_limited = [a - b for a, b in zip(targets(limited, 3.0), targets(limited, 0.0))]
+    assert abs(move[0]) > 0.1                          # the swing moves the shoulder motors
+    assert move_limited == pytest.approx([ratio * m for m in move], abs=1e-9)
+    assert targets(plain, 3.0, configure=limited) == targets(limited, 3.0)

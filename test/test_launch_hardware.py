@@ -14,6 +14,8 @@ Pins:
 - process layout: simulated drives start before the bridge and stop after it;
 - options that need --hardware, or do not fit it, are refused; --bridge-param
   values reach the bridge over everything else;
+- config/hardware.yaml gives the decoupler the bridge's target acceleration
+  limit; in effort mode (no target shaping) the launcher sets it to 0;
 - the CLI drives the bridge: ``vsa_arm lifecycle`` reads and changes its
   lifecycle state, ``vsa_arm trigger`` calls its ~/halt and ~/recover.
 """
@@ -43,8 +45,8 @@ CI_OPTIONS = [a for k, v in CI_TIMING.items() for a in ('--bridge-param', f'{k}:
 
 def launch_and_move(*options, target=None, then=None, stiffness=None, during=None):
     """Launch with ``options`` (at ``stiffness`` {joint: K}, if given), move to ``target``
-    (``during(launcher)`` right after the setpoint, if given), ``then(env)`` if given,
-    SIGTERM; (exit code, log, q of the bridge, q simulated)."""
+    (``during(arm, launcher)`` right after the setpoint, if given), ``then(env)`` if
+    given, SIGTERM; (exit code, log, q of the bridge, q simulated)."""
     target = target or {'shoulder': 0.4, 'elbow': -0.3}
     with contextlib.ExitStack() as stack:
         domain_id = stack.enter_context(reserved_domain())
@@ -124,7 +126,7 @@ def test_a_stalled_control_process_during_a_move_still_settles(stall_s):
     """The control process (the decoupler) stopped for stall_s 0.1 s into a move, the
     bridge and the drives running on: the arm settles at the target. With the damping
     asking more than the bridge's target acceleration limit it kept oscillating by
-    +-0.4 rad in about one run in five (docs/hardware.md)."""
+    +-0.4 rad in 3 of 20 trials (docs/hardware.md): test_hw_stall.py is the sharper pin."""
     def stall(arm, launcher):
         control = child_with_node(launcher.pid, 'decoupler')
         arm.spin_until(lambda: False, 0.1)
@@ -192,6 +194,22 @@ def test_hardware_options_that_do_not_fit_are_refused(argv, capsys):
         parse_args(argv)
     assert exit_.value.code == 2
     assert 'vsa_arm_launch: error:' in capsys.readouterr().err
+
+
+def test_the_decoupler_keeps_to_the_bridges_target_acceleration_in_position_mode_only():
+    import yaml
+    from vsa_arm_control.config import find_params_file
+    with open(find_params_file('hardware.yaml')) as f:
+        config = yaml.safe_load(f)
+    bridge = config['/vsa_arm/hardware_bridge']['ros__parameters']
+    decoupler = config['/vsa_arm/decoupler']['ros__parameters']
+    assert decoupler['motor_acceleration_limit'] == bridge['limits']['acceleration']
+
+    def decoupler_params(mode):
+        specs = hardware_suite(simulated_drives=True, command_mode=mode)
+        return next(s for s in specs if s.name == 'decoupler').parameters
+    assert 'motor_acceleration_limit' not in decoupler_params('position')    # the file's
+    assert decoupler_params('effort')['motor_acceleration_limit'] == 0.0
 
 
 def test_bridge_params_override_the_launchers_choices():

@@ -8,6 +8,7 @@ native code (as Fast DDS can in destroy_node), where no Python handler runs, sti
 ends: at once on SIGTERM, and by itself after TEARDOWN_BOUND_S (SIGALRM). The same
 bound holds vsa_arm_launch's own teardown: Ctrl-C again, or its bound, ends it."""
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -145,27 +146,30 @@ sys.exit(launch.main(['--quiet', '--layout', 'single', '--duration', '0.5',
 '''
 
 
+@contextlib.contextmanager
 def hung_launcher(bound_s):
-    """vsa_arm_launch (the suite in its process, for 0.5 s) whose own node's teardown
-    hangs in native code, once it says so."""
+    """vsa_arm_launch (the suite in its process, for 0.5 s, on a domain held until it
+    ends) whose own node's teardown hangs in native code, once it says so."""
     with reserved_domain() as domain_id:
         proc = subprocess.Popen([sys.executable, '-c', LAUNCHER_HANGS, str(bound_s)],
                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                                 env={**os.environ, 'ROS_DOMAIN_ID': str(domain_id)})
-        line = ''
-        for line in proc.stdout:
-            if line.strip() == 'tearing down':
-                return proc
-        proc.wait()
-        raise AssertionError(f'the launcher ended ({proc.returncode}) before its teardown')
+        try:
+            if not any(line.strip() == 'tearing down' for line in proc.stdout):
+                proc.wait()
+                raise AssertionError(f'the launcher ended ({proc.returncode}) before its '
+                                     'teardown')
+            yield proc
+        finally:
+            ended(proc, timeout=0)
 
 
-def test_a_hung_launcher_teardown_ends_on_a_second_ctrl_c():
-    proc = hung_launcher(bound_s=120)
-    proc.send_signal(signal.SIGINT)
-    assert ended(proc, timeout=20) == -signal.SIGINT
+def test_a_hung_launcher_teardown_ends_on_ctrl_c():
+    with hung_launcher(bound_s=120) as proc:       # its --duration stop started it
+        proc.send_signal(signal.SIGINT)
+        assert ended(proc, timeout=20) == -signal.SIGINT
 
 
 def test_a_hung_launcher_teardown_ends_by_itself_after_its_bound():
-    proc = hung_launcher(bound_s=1)
-    assert ended(proc, timeout=30) == -signal.SIGALRM
+    with hung_launcher(bound_s=1) as proc:
+        assert ended(proc, timeout=30) == -signal.SIGALRM

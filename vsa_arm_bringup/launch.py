@@ -379,14 +379,16 @@ def main(argv=None):
                 recorder.close()
                 report(recorder.summary([client.resolve_node(s.name) for s in specs]))
         finally:
-            if running is not None:
-                running.stop()
-        with bounded_teardown(interrupt=True):    # Ctrl-C again ends a hung teardown
-            if executor is not None:
-                executor.shutdown()
-            for node in reversed(nodes):  # the bridge before drive_sim (its quick stop)
-                node.destroy_node()
-            rclpy.try_shutdown(context=context)
+            try:
+                if running is not None:
+                    running.stop()
+            finally:
+                with bounded_teardown(interrupt=True):    # Ctrl-C again ends a hung teardown
+                    if executor is not None:
+                        executor.shutdown()
+                    for node in reversed(nodes):          # the nodes in reverse of their start
+                        node.destroy_node()
+                    rclpy.try_shutdown(context=context)
         if sys.stdout.isatty():
             print()
     return code

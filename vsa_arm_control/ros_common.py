@@ -108,7 +108,9 @@ def spin_nodes(node_factories, args=None, executor_kind=None):
         pass
     finally:
         with bounded_teardown():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)   # a quick stop is not cut short
             release_hardware(nodes)
+            signal.signal(signal.SIGINT, request_stop)
             if executor is not None:
                 executor.shutdown()
             for node in nodes:
@@ -147,7 +149,8 @@ def bounded_teardown(interrupt=False):
     lock). Inside the block a SIGTERM (a launcher's second step, or its death)
     ends the process at once, and so does a SIGINT with ``interrupt`` (a
     launcher: Ctrl-C again); a block still running after TEARDOWN_BOUND_S [s]
-    ends it by SIGALRM. The handlers before it are back after it.
+    ends it by SIGALRM. The handlers before it are back after it; an alarm set
+    before it is cancelled.
     """
     ended_by_kernel = (signal.SIGTERM, signal.SIGALRM) + ((signal.SIGINT,) if interrupt else ())
     before = {signum: signal.signal(signum, signal.SIG_DFL) for signum in ended_by_kernel}

@@ -10,7 +10,10 @@ config/hardware.yaml (``find_params_file(HARDWARE_PARAMS_FILE)``):
 * always the decoupler and the hardware_bridge;
 * the four motor_pid nodes only in effort mode (in position mode the drives
   close the position loops, CSP);
-* drive_sim with --simulated-drives.
+* drive_sim with --simulated-drives;
+* in effort mode the decoupler's motor_acceleration_limit set to 0: the bridge
+  shapes no drive targets then (config/hardware.yaml sets it to the bridge's
+  limits.acceleration for position mode).
 
 The bridge is told what to do by itself (parameter ``autostart``): with
 simulated drives it goes to active; with real drives it stops at inactive
@@ -25,6 +28,8 @@ rig's 6 ms / 15 ms to 250 ms each way: the bridge's silence watchdog
 long as the drives' heartbeat consumer allows one of the bridge's; off, the
 rig's values apply.
 """
+
+from dataclasses import replace
 
 from vsa_arm_bringup.suite import NodeSpec, control_nodes
 
@@ -57,6 +62,9 @@ def hardware_suite(simulated_drives=False, command_mode='position', activate=Non
               'autostart': 'activate' if activate else 'configure'}
     specs = [s for s in control_nodes() if command_mode == 'effort' or
              not s.name.endswith('_pid')]
+    if command_mode == 'effort':      # the PIDs drive the motors by torque: no shaping
+        specs = [replace(s, parameters={**s.parameters, 'motor_acceleration_limit': 0.0})
+                 if s.name == 'decoupler' else s for s in specs]
     if simulated_drives:
         interface, channel, port = simulated_bus(domain_id)
         bus = {'bus.interface': interface, 'bus.channel': channel, 'bus.port': port}
