@@ -374,7 +374,8 @@ def main(argv=None):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
-            release_hardware(nodes)       # one process: the bridge quick-stops first
+            with bounded_teardown():      # one process: the bridge quick-stops first
+                release_hardware(nodes)
             if recorder is not None:
                 recorder.close()
                 report(recorder.summary([client.resolve_node(s.name) for s in specs]))
