@@ -15,7 +15,8 @@ Pins:
 - options that need --hardware, or do not fit it, are refused; --bridge-param
   values reach the bridge over everything else;
 - config/hardware.yaml gives the decoupler the bridge's target acceleration
-  limit; in effort mode (no target shaping) the launcher sets it to 0;
+  limit, and so does a --bridge-param limits.acceleration; in effort mode (no
+  target shaping) the launcher sets it to 0;
 - the CLI drives the bridge: ``vsa_arm lifecycle`` reads and changes its
   lifecycle state, ``vsa_arm trigger`` calls its ~/halt and ~/recover.
 """
@@ -221,5 +222,11 @@ def test_bridge_params_override_the_launchers_choices():
     assert bridge['watchdog.max_missed_cycles'] == 700 and bridge['rate'] == 250.0
     assert bridge['autostart'] == 'activate' and bridge['bus.interface'] == 'udp_multicast'
     assert path.endswith('hardware.yaml')
+    # the decoupler's damping follows a changed target acceleration limit (position mode)
+    args = parse_args(['--hardware', '--simulated-drives', '--bridge-param',
+                       'limits.acceleration:=60'])
+    specs, _ = hardware_specs(args, 'two', 3)
+    decoupler = next(s for s in specs if s.name == 'decoupler').parameters
+    assert decoupler['motor_acceleration_limit'] == 60.0
     with pytest.raises(SystemExit):
         parse_args(['--hardware', '--bridge-param', 'rate=250'])

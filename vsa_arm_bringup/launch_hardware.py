@@ -13,6 +13,9 @@ bridge's ``autostart`` parameter takes it through its lifecycle: to active
 with simulated drives, to inactive (configured: drives set up, zeroed and
 halted) on the rig unless ``--activate``; from there an operator activates it
 with the standard lifecycle service (/vsa_arm/hardware_bridge/change_state).
+``--bridge-param`` values go over everything; a ``limits.acceleration`` among
+them also becomes the decoupler's ``motor_acceleration_limit`` in position
+mode (its damping keeps to what the bridge lets the drive targets do).
 
 Simulated drives run on a udp_multicast bus (a UDP port of the ROS domain) in
 their own process, or on a python-can virtual bus in --single-process. They
@@ -114,9 +117,13 @@ def hardware_specs(args, layout, domain_id):
     if args.simulated_drives and layout == 'single':     # one process: no sockets needed
         bus = {'bus.interface': 'virtual', 'bus.channel': f'vsa_arm_{uuid.uuid4().hex}',
                'bus.port': 0}
+    # The decoupler's damping keeps to the drives' target acceleration (position mode)
+    follow = {'motor_acceleration_limit': float(given['limits.acceleration'])} \
+        if mode == 'position' and 'limits.acceleration' in given else {}
     specs = [replace(s, parameters={**s.parameters, **bus, **given})
              if s.name == 'hardware_bridge' else
-             replace(s, parameters={**s.parameters, **bus}) if s.name == 'drive_sim' else s
+             replace(s, parameters={**s.parameters, **bus}) if s.name == 'drive_sim' else
+             replace(s, parameters={**s.parameters, **follow}) if s.name == 'decoupler' else s
              for s in specs]
     return specs, path
 
