@@ -75,6 +75,14 @@ def test_a_slow_simulation_is_warned_about():
     assert w.warnings(2.0) == ['simulated time runs slower than real time (0.48x)']
 
 
+def test_the_plants_first_window_the_suites_start_is_not_judged_slow():
+    w = SuiteWatch(['joint_sim'], warn_period=0.0)
+    w.update(1.0, 'joint_sim', 0, '', {**values(470, rtf=0.94), 'cycles': '470'})
+    assert w.warnings(1.0) == []                                  # its first window
+    w.update(2.0, 'joint_sim', 0, '', {**values(940, rtf=0.94), 'cycles': '470'})
+    assert w.warnings(2.0) == ['simulated time runs slower than real time (0.94x)']
+
+
 def test_silence_and_persistent_staleness_stall_once():
     w = SuiteWatch(['joint_sim'], silence_timeout=3.0, stale_timeout=6.0)
     assert w.stalled(100.0) == []                                # nobody reported yet

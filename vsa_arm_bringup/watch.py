@@ -11,7 +11,8 @@ node and decides:
   (shoulder_m1_pid not answering)", once until it is on time again), and
   throttled lines when a node missed more than MISSED_TOLERATED of its
   cycles since the last warning (the target: 99 % of cycles on time; named
-  per node) or the simulation ran slower than real time;
+  per node) or the simulation ran slower than real time (judged from the
+  plant's second report window on: the first holds the suite's start);
 * ``stalled(now)``: nodes that need the death policy, each named once until
   it recovers: one whose reports stopped for ``silence_timeout`` s (a hung
   process: a node reports on the steady clock even when simulated time
@@ -106,7 +107,11 @@ class SuiteWatch:
             node.named = ''
         if name in self.plant and node.full is node.values:
             rtf = _float(values, 'real_time_factor')
-            if rtf is not None and rtf < SLOWER_THAN_REAL_TIME:
+            # the plant's first window holds the suite's start (processes importing while
+            # it steps): not judged
+            window, total = _float(values, 'cycles'), _float(values, 'cycles_total')
+            first = window is not None and total is not None and window >= total
+            if rtf is not None and rtf < SLOWER_THAN_REAL_TIME and not first:
                 self._slow = rtf if self._slow is None else min(self._slow, rtf)
 
     def forget(self, *names):
