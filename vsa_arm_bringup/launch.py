@@ -64,8 +64,9 @@ the node processes, so a death is reported within one spin step.
 Health (vsa_arm_bringup.watch): the launcher reads /diagnostics. The status
 line shows the plant's achieved loop rate and real-time factor; missed
 cycles and a simulation slower than real time (after the plant's first
-second, which holds the start) are logged, at most every 10 s; a node whose reports stop for ``--stall-timeout`` s, or that names a
-stale input for twice that, gets the death policy (``stalled``).
+second, which holds the start) are logged, at most every 10 s; a node
+whose reports stop for ``--stall-timeout`` s, or that names a stale input
+for twice that, gets the death policy (``stalled``).
 """
 
 import argparse
