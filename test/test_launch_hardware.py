@@ -8,9 +8,9 @@ Pins:
   (drive_sim/joint_states); SIGTERM stops it with exit 0, the bridge's quick
   stop confirmed by every drive (drive_sim stops after the bridge);
 - the same in effort mode in one process (the PIDs run, a virtual bus);
-- the control process stopped for 0.2-0.4 s during a move (the bridge holding
-  its targets once motor_setpoint is older than the rig's 0.1 s): the arm
-  still settles at the target, it does not keep oscillating;
+- the control process stopped for 0.2-0.4 s during each of five moves (the
+  bridge holding its targets once motor_setpoint is older than the rig's
+  0.1 s): the arm still settles at each target, it does not keep oscillating;
 - process layout: simulated drives start before the bridge and stop after it;
 - options that need --hardware, or do not fit it, are refused; --bridge-param
   values reach the bridge over everything else;
@@ -122,13 +122,17 @@ def child_with_node(pid, node):
     raise AssertionError(f'no child of {pid} runs {node}')
 
 
-@pytest.mark.parametrize('stall_s', [0.2, 0.3, 0.4])
-def test_a_stalled_control_process_during_a_move_still_settles(stall_s):
-    """The control process (the decoupler) stopped for stall_s 0.1 s into a move, the
-    bridge and the drives running on: the arm settles at the target. With the damping
-    asking more than the bridge's target acceleration limit it kept oscillating by
-    +-0.4 rad in 3 of 20 trials (docs/hardware.md): test_hw_stall.py is the sharper pin."""
-    def stall(arm, launcher):
+STALLS_S = (0.2, 0.3, 0.4, 0.3, 0.2)      # one per move, the last to the final target
+HOME, AWAY = {'shoulder': 0.0, 'elbow': 0.0}, {'shoulder': 0.4, 'elbow': 0.2}
+
+
+def test_a_stalled_control_process_during_a_move_still_settles():
+    """Five moves between HOME and AWAY in one launch, the control process (the
+    decoupler) stopped for STALLS_S 0.1 s into each, the bridge and the drives running
+    on: the arm settles at each target. With the damping asking more than the bridge's
+    target acceleration limit, one such stall in about five left it oscillating by
+    +-0.4 rad (docs/hardware.md); test_hw_stall.py is the sharper pin."""
+    def stall(arm, launcher, stall_s):
         control = child_with_node(launcher.pid, 'decoupler')
         arm.spin_until(lambda: False, 0.1)
         os.kill(control, signal.SIGSTOP)
@@ -136,13 +140,21 @@ def test_a_stalled_control_process_during_a_move_still_settles(stall_s):
             arm.spin_until(lambda: False, stall_s)
         finally:
             os.kill(control, signal.SIGCONT)
-    target = {'shoulder': 0.4, 'elbow': 0.2}
+
+    def moves(arm, launcher):
+        stall(arm, launcher, STALLS_S[0])                 # during the move to AWAY
+        for i, stall_s in enumerate(STALLS_S[1:]):
+            there = AWAY if i % 2 == 0 else HOME          # where the last move went
+            assert arm.wait_until_at(there, tol=0.01, timeout=15.0), \
+                f'move {i + 1}: not settled at {there}: q {arm.positions()}'
+            arm.send_setpoint(HOME if there is AWAY else AWAY)
+            stall(arm, launcher, stall_s)
     # the rig's command_timeout: a stall beyond it makes the bridge hold the targets
     code, log, _q, q_sim = launch_and_move('--bridge-param', 'command_timeout:=0.1',
-                                           target=target, during=stall,
+                                           target=AWAY, during=moves,
                                            stiffness={'shoulder': 5.0, 'elbow': 5.0})
     assert code == 0, log[-3000:]
-    assert q_sim == pytest.approx(target, abs=0.02)
+    assert q_sim == pytest.approx(AWAY, abs=0.02)
 
 
 def vsa_arm(env, *argv):
