@@ -21,6 +21,7 @@ import time
 
 import pytest
 
+from procfs import children
 from vsa_arm_bringup.testing import RosHarness, SuiteHarness
 from vsa_arm_control.decoupler_node import STATUS_FIELDS
 
@@ -83,21 +84,6 @@ def test_stiffness_change_mid_motion_is_slewed_not_a_jump():
         assert arm.status[-1].data[n + 2] == pytest.approx(5.0)
 
 
-def _children(pid):
-    """PIDs whose parent is pid (from /proc)."""
-    out = []
-    for entry in os.listdir('/proc'):
-        if entry.isdigit():
-            try:
-                with open(f'/proc/{entry}/stat') as f:
-                    fields = f.read().rsplit(')', 1)[1].split()
-                if int(fields[1]) == pid:
-                    out.append(int(entry))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
-
-
 def _alive(pid):
     try:
         with open(f'/proc/{pid}/stat') as f:
@@ -114,12 +100,12 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
             [sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', '--lockstep',
              '--layout', 'two'], env=env,
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        children = []
+        node_procs = []
         try:
             arm = ros.client                   # an ArmClient on the harness' executor
             arm.wait_until_ready(timeout=60.0)   # bounds a failure only
-            children = _children(launcher.pid)
-            assert len(children) == 2                    # control + plant
+            node_procs = children(launcher.pid)
+            assert len(node_procs) == 2                    # control + plant
             result = arm.set_stiffness(shoulder=7.0, elbow=3.5)
             assert all(r.successful for r in result), [r.reason for r in result]
             arm.send_setpoint(shoulder=0.7, elbow=-0.3)
@@ -138,9 +124,9 @@ def test_launcher_processes_follow_a_client_and_stop_on_sigint():
                 launcher.kill()
                 raise
             end = time.monotonic() + 5.0
-            while time.monotonic() < end and any(_alive(c) for c in children):
+            while time.monotonic() < end and any(_alive(c) for c in node_procs):
                 time.sleep(0.05)
-            left = [c for c in children if _alive(c)]
+            left = [c for c in node_procs if _alive(c)]
             for c in left:
                 os.kill(c, signal.SIGKILL)
         assert code == 0, launcher.stderr.read()[-2000:]

@@ -33,6 +33,7 @@ import time
 
 import pytest
 
+from procfs import children, proc_file
 from vsa_arm_bringup.client import ArmClient
 from vsa_arm_bringup.suite import NodeSpec, process_groups, suite
 from vsa_arm_bringup.supervise import ProcessSuite, Stop, StopSignals
@@ -50,24 +51,6 @@ BUSY_LOOP = 'while True: pass'
 def launcher(env, *args, **kwargs):
     return subprocess.Popen([sys.executable, '-m', 'vsa_arm_bringup.launch', '--quiet', *args],
                             env=env, stdout=subprocess.DEVNULL, text=True, **kwargs)
-
-
-def children(pid):
-    """PIDs whose parent is pid (from /proc)."""
-    out = []
-    for entry in filter(str.isdigit, os.listdir('/proc')):
-        try:
-            with open(f'/proc/{entry}/stat') as f:
-                if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
-                    out.append(int(entry))
-        except (OSError, IndexError, ValueError):
-            pass
-    return out
-
-
-def proc_file(pid, name):
-    with open(f'/proc/{pid}/{name}', 'rb') as f:
-        return [item.decode() for item in f.read().split(b'\0') if item]
 
 
 @pytest.fixture(scope='module')

@@ -32,6 +32,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from hw_suite import CI_TIMING
+from procfs import child_with_node
 from vsa_arm_bringup.client import ArmClient
 from vsa_arm_bringup.launch import parse_args
 from vsa_arm_bringup.suite import process_groups
@@ -105,21 +106,6 @@ def test_hardware_launch_in_one_process_in_effort_mode():
     assert '(one process, hardware (simulated drives), effort mode)' in log
     assert q_sim == pytest.approx(target, abs=0.02)
     assert 'drives quick-stopped, bus closed' in log, log[-3000:]
-
-
-def child_with_node(pid, node):
-    """The PID of launcher ``pid``'s child process that runs ``node``."""
-    for entry in filter(str.isdigit, os.listdir('/proc')):
-        try:
-            with open(f'/proc/{entry}/stat') as f:
-                parent = int(f.read().rsplit(')', 1)[1].split()[1])
-            with open(f'/proc/{entry}/cmdline', 'rb') as f:
-                argv = f.read().decode().split('\0')
-        except (OSError, IndexError, ValueError):
-            continue
-        if parent == pid and any(a.startswith(f'{node}=') for a in argv):
-            return int(entry)
-    raise AssertionError(f'no child of {pid} runs {node}')
 
 
 STALLS_S = (0.2, 0.3, 0.4, 0.3, 0.2)      # one per move, the last to the final target
