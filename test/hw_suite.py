@@ -28,22 +28,32 @@ CI_TIMING = {'watchdog.max_missed_cycles': 1000, 'heartbeat.consumer_time': 3.0,
              'limits.following_error_timeout': 0.5}
 
 
+# With the rig zeroed pretensioned (both tendons taut, K = 5 N m/rad, the decoupler's
+# configured stiffness), activation starts without the stiffness ramp from slack.
+PRETENSIONED = [0.73] * 4     # rad, every motor
+
+
 class HardwareSuite(RosHarness):
+    """``pretensioned``: the bridge zeroes and drive_sim starts its motors at PRETENSIONED
+    (``bridge`` / ``drive_sim`` parameters go over everything)."""
+
     def __init__(self, command_mode='position', bridge=None, drive_sim=None, autostart=True,
-                 specs=None):
+                 specs=None, pretensioned=False):
         super().__init__(args=['--ros-args', '--params-file', str(find_params_file()),
                                '--params-file', str(HARDWARE_YAML)])
         channel = f'hw_suite_{uuid.uuid4().hex}'
         bus = {'bus.interface': 'virtual', 'bus.channel': channel}
+        zeroed = {'zeroing.motor_positions': PRETENSIONED} if pretensioned else {}
+        started = {'initial.motor_positions': PRETENSIONED} if pretensioned else {}
         self.suite_nodes = {}
         for spec in specs or hardware_suite(simulated_drives=True, command_mode=command_mode):
             params = dict(spec.parameters)
             if spec.name == 'hardware_bridge':
-                params.update(bus, **CI_TIMING, **(bridge or {}))
+                params.update(bus, **CI_TIMING, **zeroed, **(bridge or {}))
                 if not autostart:
                     params['autostart'] = 'none'
             elif spec.name == 'drive_sim':
-                params.update(bus, **(drive_sim or {}))
+                params.update(bus, **started, **(drive_sim or {}))
             spec = replace(spec, parameters=params)
             self.suite_nodes[spec.name] = self.add(lambda context, s=spec: s.create(context,
                                                                                     '/vsa_arm'))

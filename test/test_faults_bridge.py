@@ -25,7 +25,6 @@ from vsa_arm_control.ros_common import float_array, joint_state
 POSE = {'shoulder': 0.4, 'elbow': 0.2}
 STIFFNESS = (5.0, 5.0)
 POSE_TOL = 0.01
-PRETENSIONED = [0.73] * 4     # rad: the rig is zeroed with both tendons taut
 MALFORMED = b'\x00\x03\x00\x00' + b'\xff' * 40
 GOOD = [0.73] * 4
 
@@ -57,9 +56,7 @@ def truth_deviation(arm):
 
 @pytest.fixture(scope='module')
 def bridge_arm():
-    with HardwareSuite(command_mode='position',
-                       bridge={'zeroing.motor_positions': PRETENSIONED},
-                       drive_sim={'initial.motor_positions': PRETENSIONED}) as arm:
+    with HardwareSuite(command_mode='position', pretensioned=True) as arm:
         assert arm.wait_active(), f'bridge not active: {arm.lifecycle_state()}'
         assert all(r.successful for r in arm.set_stiffness(shoulder=STIFFNESS[0],
                                                            elbow=STIFFNESS[1]))

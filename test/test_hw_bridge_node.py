@@ -40,15 +40,9 @@ def drive_states(suite):
 CASES = [((0.6, 0.3), (6.0, 4.0)), ((-0.5, 0.8), (4.5, 6.0))]   # as test_integration
 
 
-# The rig is zeroed pretensioned (both tendons taut, K = 5 N m/rad, the decoupler's
-# configured stiffness), so activation starts without the stiffness ramp from slack.
-PRETENSIONED = [0.73] * 4     # rad
-
-
 @pytest.mark.parametrize('mode', ['position', 'effort'])
 def test_tracks_setpoints(mode):
-    with HardwareSuite(command_mode=mode, bridge={'zeroing.motor_positions': PRETENSIONED},
-                       drive_sim={'initial.motor_positions': PRETENSIONED}) as arm:
+    with HardwareSuite(command_mode=mode, pretensioned=True) as arm:
         assert arm.wait_active(), f'bridge not active: {arm.lifecycle_state()}'
         assert arm.spin_until(lambda: arm.joint_states, 10.0), 'no joint_states'
         for q_d, k_d in CASES:

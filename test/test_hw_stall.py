@@ -18,15 +18,12 @@ from hw_suite import HardwareSuite
 
 POSE = {'shoulder': 0.4, 'elbow': 0.2}
 STIFFNESS = (5.0, 5.0)
-PRETENSIONED = [0.73] * 4     # rad: the rig is zeroed with both tendons taut
 HOLDS_THE_GIL = ctypes.PyDLL(None)       # a PyDLL call keeps the GIL: every thread waits
 
 
 @pytest.mark.parametrize('stall_s', [0.15, 0.3])
 def test_a_stall_during_a_move_still_settles_at_the_pose(stall_s):
-    with HardwareSuite(command_mode='position',
-                       bridge={'zeroing.motor_positions': PRETENSIONED},
-                       drive_sim={'initial.motor_positions': PRETENSIONED}) as arm:
+    with HardwareSuite(command_mode='position', pretensioned=True) as arm:
         assert arm.wait_active(), f'bridge not active: {arm.lifecycle_state()}'
         assert all(r.successful for r in arm.set_stiffness(shoulder=STIFFNESS[0],
                                                            elbow=STIFFNESS[1]))
