@@ -10,7 +10,8 @@ and independent of the machine's load:
 * position mode: targets follow motor_setpoint at most at limits.velocity, a
   setpoint outside the motor limits is refused (the last good stays), a stale
   one is named late (its sender) after INPUT_LATE_S, holds the position after
-  command_timeout, and fresh ones resume;
+  command_timeout, and fresh ones resume (announced; the first setpoint after
+  enabling is not a resumption);
 * effort mode: the drives enable in CSP (hold), switch to CST once torque
   commands are fresh, apply them (clamped at limits.torque; absurd ones
   refused) and fall back to holding in CSP when the commands go stale; a
@@ -77,6 +78,8 @@ def test_position_mode_rate_limit_refusal_and_hold():
         ls.core.set_setpoint(ls.t, setpoint)
         ls.cycle()
     assert max(targets) <= 1.3 + 1e-9                                # no target overshoot
+    # the first setpoint after enabling ends a hold nobody was told of: no "fresh again"
+    assert not any('fresh again' in text or 'holding' in text for _, text in ls.core.events)
     assert ls.truth()[4] == pytest.approx(1.3, abs=0.01)
     assert ls.states() == [S.OPERATION_ENABLED] * 4                  # no following error
     assert 'outside' in ls.core.set_setpoint(ls.t, {'shoulder_m1': 1e9})
@@ -99,6 +102,8 @@ def test_position_mode_rate_limit_refusal_and_hold():
     ls.core.set_setpoint(ls.t, {'shoulder_m1': 0.8})
     ls.cycle()
     assert not ls.core.drives[0].holding
+    assert 'shoulder_m1: motor_setpoint fresh again: following it' in \
+        [text for _, text in ls.core.events]
     assert not ls.sim.rejected
 
 

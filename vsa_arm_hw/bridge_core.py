@@ -238,6 +238,7 @@ class BridgeCore:
         torque = 0.0
         if not enabled or d.target is None:
             d.target, d.holding = actual, True          # copied: enabling never jumps
+            d.hold_reported = False
             d.target_rate = 0.0
             d.mode = ds.MODE_CSP
         elif c.command_mode == 'position':
@@ -294,11 +295,16 @@ class BridgeCore:
                         Input(f'{d.motor}: {topic}', source=sender).late_text(age)
                         if late else f'{d.motor}: {topic} on time again')
         if hold != d.holding:
+            # Enabling holds silently until the first command; only a hold announced as
+            # stale is announced as over.
             d.holding = hold
-            self._event('warn' if hold else 'info',
-                        f'{d.motor}: {topic} ' + (f'older than {self.config.command_timeout} s: '
-                                                  'holding position' if hold else
-                                                  'fresh again: following it'))
+            if hold:
+                d.hold_reported = True
+                self._event('warn', f'{d.motor}: {topic} older than '
+                            f'{self.config.command_timeout} s: holding position')
+            elif d.hold_reported:
+                d.hold_reported = False
+                self._event('info', f'{d.motor}: {topic} fresh again: following it')
 
     def _check_replies(self):
         missing = [d.motor for d, want in zip(self.drives, self._expected)

@@ -45,6 +45,7 @@ class Drive:
     target: Optional[float] = None               # rad, CSP target in force
     target_rate: float = 0.0                     # rad/s, its rate (position mode)
     holding: bool = True
+    hold_reported: bool = False                  # a stale-command hold was announced
     late: bool = False                           # its command older than INPUT_LATE_S
     at_limit: Optional[float] = None             # effort mode: held at this limit [rad]
     setpoint: Optional[float] = None             # rad, last good position setpoint
