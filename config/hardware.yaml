@@ -4,7 +4,7 @@
 #       --params-file config/hardware.yaml
 # SI units; floats written as floats, integers as integers (ROS parameter types are strict).
 # Values marked ASSUMPTION are the rig's as far as the paper tells; check them on the bench
-# (docs/hardware.md, "Bringing up the rig").
+# (docs/hardware.md, "Connecting the rig").
 
 /vsa_arm/hardware_bridge:
   ros__parameters:
@@ -27,7 +27,9 @@
     effort_max_age_cycles: 3        # effort: a torque for a state older than 3 cycles is stale
     enable_timeout: 0.5             # s
     boot_timeout: 5.0               # s, configure waits this long for the drives' boot-up
-    autostart: none                 # none | configure | activate
+    # autostart (none | configure | activate, default none) is left out on purpose: a
+    # -p autostart:=configure on the command line then applies (rcl: a bare -p loses to
+    # a later file's node section when an earlier file has a /** section, as vsa_arm.yaml).
     watchdog:
       max_missed_cycles: 3          # 6 ms at 500 Hz -> quick stop and report
     heartbeat:

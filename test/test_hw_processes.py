@@ -8,6 +8,13 @@ operation enabled), motor_setpoint from here moves the simulated motors to the
 targets (within 0.01 rad) and the bridge's motor_states agree with the
 simulated truth; then SIGTERM of the bridge leaves every drive quick-stopped
 (holding, not disabled) and the process exits 0. No frame was refused.
+
+The commands of docs/hardware.md without the launcher: drive_sim and the bridge
+as two console-script processes on config/vsa_arm.yaml + config/hardware.yaml
+(+ config/bridge_simulated_drives.yaml for the bridge) reach active with every
+drive enabled and the bridge's joint_states flowing; the rig's command's
+``-p autostart:=configure`` applies (a -p loses to a node section of a later
+file when an earlier one has a /** section, so hardware.yaml must not set it).
 """
 
 import os
@@ -17,6 +24,8 @@ import sys
 import time
 
 import pytest
+import rclpy
+from rclpy.context import Context
 from sensor_msgs.msg import JointState
 
 from hw_suite import CI_TIMING, HARDWARE_YAML
@@ -26,6 +35,7 @@ from vsa_arm_bringup.suite import overrides_file
 from vsa_arm_control.model import MOTORS
 from vsa_arm_hw.bus import open_bus
 from vsa_arm_hw.cia402 import State as S
+from vsa_arm_hw.hardware_bridge_node import HardwareBridgeNode
 from vsa_arm_sim.drive_sim import DriveSimulator
 from vsa_arm_sim.drive_sim_params import DRIVE_SIM_SCHEMA, drive_sim_config
 
@@ -77,3 +87,76 @@ def test_bridge_process_over_udp_multicast_and_sigterm(ros):
             proc.wait()
         os.unlink(extra)
         sim.stop()
+
+
+CONFIG = HARDWARE_YAML.parent
+SIMULATED_DRIVES_YAML = CONFIG / 'bridge_simulated_drives.yaml'
+
+
+def _documented_command(script, *files, port_file):
+    """``script --ros-args -r __ns:=/vsa_arm --params-file ...`` as docs/hardware.md has
+    it, the console script run as its module; ``port_file`` last (a private UDP port)."""
+    module = {'drive_sim': 'vsa_arm_sim.drive_sim_node',
+              'hardware_bridge': 'vsa_arm_hw.hardware_bridge_node'}[script]
+    args = [a for f in (find_params_file(), HARDWARE_YAML, *files, port_file)
+            for a in ('--params-file', str(f))]
+    return [sys.executable, '-m', module, '--ros-args', '-r', '__ns:=/vsa_arm', *args]
+
+
+def test_the_documented_drive_sim_and_bridge_commands_reach_active(ros):
+    port = 45000 + (os.getpid() * 11 + ros.domain_id + 5000) % 10000
+    nodes = ('drive_sim', 'hardware_bridge')
+    ports = overrides_file({name: {'bus.port': port} for name in nodes}, '/vsa_arm')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id))
+    probe = ros.probe()
+    joints = probe.listen('joint_states', JointState, keep=5)
+    truth = probe.listen('drive_sim/joint_states', JointState, keep=1)
+
+    def start(argv):
+        procs.append(subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, text=True))
+    procs = []
+    try:
+        # drive_sim first, as on the rig the drives are powered before the bridge starts
+        start(_documented_command('drive_sim', port_file=ports))
+        assert ros.spin_until(lambda: truth, timeout=60.0), 'drive_sim published nothing'
+        start(_documented_command('hardware_bridge', SIMULATED_DRIVES_YAML, port_file=ports))
+        # joint_states come from the bridge only while it is active (drives enabled)
+        if not ros.spin_until(lambda: len(joints) >= 5, timeout=60.0):
+            for proc in procs:
+                proc.send_signal(signal.SIGINT)
+            pytest.fail('no joint_states from the bridge: ' + ' | '.join(
+                proc.communicate(timeout=20.0)[0][-2000:] for proc in procs))
+        bridge = ros.get_parameters('/vsa_arm/hardware_bridge',
+                                    ['autostart', 'bus.interface', 'bus.channel',
+                                     'watchdog.max_missed_cycles'])
+        assert bridge == {'autostart': 'activate', 'bus.interface': 'udp_multicast',
+                          'bus.channel': '239.74.163.2', 'watchdog.max_missed_cycles': 125}
+    finally:
+        for proc in reversed(procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in reversed(procs):
+            try:
+                proc.wait(timeout=20.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        os.unlink(ports)
+
+
+def test_a_bare_p_autostart_applies_over_the_shipped_files():
+    context = Context()
+    rclpy.init(args=['--ros-args', '-r', '__ns:=/vsa_arm',
+                     '--params-file', str(find_params_file()),
+                     '--params-file', str(HARDWARE_YAML), '-p', 'autostart:=configure'],
+               context=context)
+    try:
+        node = HardwareBridgeNode(context=context)     # not spun: the bus stays closed
+        try:
+            assert node.values['autostart'] == 'configure'
+            assert node.values['bus.interface'] == 'socketcan'    # the file's, for the rig
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

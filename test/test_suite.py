@@ -13,7 +13,9 @@ process of the whole suite stopped by SIGINT once the arm is held exits 0
 with no leak report of an extension module (its nodes are gone before the
 interpreter ends); such a process maps no Fast DDS shared memory (localhost over
 UDP only, the default) and a client with Fast DDS's own localhost transports
-(VSA_ARM_TRANSPORT=shm: shared memory, as a ``ros2`` tool) reaches it.
+(VSA_ARM_TRANSPORT=shm: shared memory, as a ``ros2`` tool) reaches it. The
+launcher's overrides file (``overrides_file``) wins over every earlier params
+file, also over a nested group that two of them set (written nested itself).
 """
 
 import contextlib
@@ -27,8 +29,10 @@ import time
 import pytest
 
 from vsa_arm_bringup.node_group import node_classes
-from vsa_arm_bringup.suite import NodeSpec, SIM_TIME, group_command, lockstep, \
-    process_groups, suite
+import rclpy
+from rclpy.context import Context
+from vsa_arm_bringup.suite import NodeSpec, SIM_TIME, group_command, lockstep, nested, \
+    overrides_file, process_groups, suite
 from vsa_arm_bringup.testing import reserved_domain
 from vsa_arm_control.config import find_params_file
 from vsa_arm_control.model import MOTORS
@@ -134,3 +138,28 @@ with ArmClient(timeout=60.0) as arm:
     print('reached' if arm.positions() is not None else 'not reached')
     print('shared-memory' if '/dev/shm/fastrtps' in open('/proc/self/maps').read() else 'udp')
 """
+
+
+def test_overrides_nest_dotted_names_and_refuse_a_clash():
+    assert nested({'bus.port': 1, 'bus.channel': 'c', 'rate': 2.0}) == \
+        {'bus': {'port': 1, 'channel': 'c'}, 'rate': 2.0}
+    with pytest.raises(ValueError, match='also a group'):
+        nested({'bus.port': 1, 'bus': 2})
+
+
+def test_the_overrides_file_wins_over_two_earlier_nested_files(tmp_path):
+    files = []
+    for i in (1, 2):
+        files.append(tmp_path / f'f{i}.yaml')
+        files[-1].write_text(f'/vsa_arm/n:\n  ros__parameters:\n    bus: {{port: {i}}}\n')
+    files.append(overrides_file({'n': {'bus.port': 3}}, '/vsa_arm'))
+    context = Context()
+    rclpy.init(args=['--ros-args', '-r', '__ns:=/vsa_arm',
+                     *(a for f in files for a in ('--params-file', str(f)))], context=context)
+    try:
+        node = rclpy.create_node('n', context=context)
+        assert node.declare_parameter('bus.port', 0).value == 3
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        os.unlink(files[-1])

@@ -134,14 +134,32 @@ def build_in_process(context, namespace, specs=None):
     return [spec.create(context, namespace) for spec in (specs or suite())]
 
 
+def nested(values: dict) -> dict:
+    """{'bus.port': 1} -> {'bus': {'port': 1}}: a params file's nesting of dotted names."""
+    out = {}
+    for name, value in values.items():
+        *groups, leaf = name.split('.')
+        level = out
+        for group in groups:
+            level = level.setdefault(group, {})
+            if not isinstance(level, dict):
+                raise ValueError(f'parameter {name!r}: {group!r} is a parameter too')
+        if isinstance(level.get(leaf), dict):
+            raise ValueError(f'parameter {name!r} is also a group of parameters')
+        level[leaf] = value
+    return out
+
+
 def overrides_file(overrides, namespace):
     """A params file with {node name: {parameter: value}} under each full node name.
 
     ``-p name:=value`` would lose against a node-specific entry of the main
     file (rcl: /ns/node beats the wildcard a bare -p becomes); a second
-    ``--params-file`` with node-specific entries wins, being later.
+    ``--params-file`` with node-specific entries wins, being later. Dotted names
+    are written nested, as the shipped files write them: rcl lets a dotted
+    ``bus.port`` lose to a nested ``bus: {port: ...}`` that two earlier files set.
     """
-    doc = {f'{namespace.rstrip("/")}/{node}': {'ros__parameters': dict(values)}
+    doc = {f'{namespace.rstrip("/")}/{node}': {'ros__parameters': nested(values)}
            for node, values in overrides.items() if values}
     handle = tempfile.NamedTemporaryFile('w', prefix='vsa_arm_overrides_', suffix='.yaml',
                                          delete=False)
