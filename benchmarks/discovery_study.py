@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""How long until a new participant's first message reaches a running one? (issue 15)
+"""How long until a new participant's first message reaches a running one?
 
     python benchmarks/discovery_study.py [--trials 12] [ARM ...]
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Lockstep real-time factor and determinism (issue 15), three ways.
+"""Lockstep real-time factor and determinism, three ways.
 
     python benchmarks/lockstep_study.py ros single|multi [--sim-time] [--seconds 10] \
         [--save FILE]

@@ -287,7 +287,7 @@ def fingerprint(ros, rows):
 
 
 def chain(ctx, rate=1000, relays=4):
-    """The issue's yardstick: four bare rclpy relays chained in one process at 1 kHz."""
+    """The load yardstick of the targets: four bare rclpy relays chained in one process at 1 kHz."""
     procs = ctx.children()
     procs.start('chain', node_proc_argv('chain', str(relays)), {'VSA_ARM_EXECUTOR': ctx.executor})
     ros = ctx.ros()

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""CPU cost of a message in and out, in one process and across processes (issue 15).
+"""CPU cost of a message in and out, in one process and across processes.
 
     python benchmarks/msgcost_study.py micro
         tight loops in one process, no executor: publish (bytes) with 0 / 1 / 4

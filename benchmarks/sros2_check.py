@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Does DDS security (SROS2) work with the pip Jazzy wheels? (issue 14)
+"""Does DDS security (SROS2) work with the pip Jazzy wheels?
 
     python benchmarks/sros2_check.py [--keep DIR]
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Start-up time of the nodes and the suite (issue 15).
+"""Start-up time of the nodes and the suite.
 
     python benchmarks/startup_study.py imports [--reps 3]
         python -X importtime per node module: total and the big packages

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Does a Python CLI starting on the same machine starve the running suite? (issue 15)
+"""Does a Python CLI starting on the same machine starve the running suite?
 
     python benchmarks/starve_study.py VARIANT [--seconds 30] [--every 3]
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Layout / transport / message-count study of the closed loop (issue 15).
+"""Layout / transport / message-count study of the closed loop.
 
     python benchmarks/study.py matrix layouts --reps 3 --duration 10 --output /tmp/l.json
     python benchmarks/study.py matrix transport --reps 3 --output /tmp/t.json

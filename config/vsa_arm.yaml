@@ -1,5 +1,5 @@
 # vsa_arm parameters. A ROS 2 params file:
-#   ros2 run vsa_arm decoupler --ros-args --params-file config/vsa_arm.yaml
+#   ros2 run vsa_arm decoupler --ros-args -r __ns:=/vsa_arm --params-file config/vsa_arm.yaml
 # and the model source for offline use (vsa_arm_control.config).
 # SI units throughout; floats are written as floats (ROS parameter types are strict).
 # Values marked ASSUMPTION are not in the paper.

@@ -1,6 +1,6 @@
 """``vsa_arm_launch``: start the vsa_arm suite (simulated arm by default).
 
-    vsa_arm_launch                      # decoupler, 4 x motor_pid, joint_sim in /vsa_arm
+    vsa_arm_launch                      # decoupler, 4 x motor_pid, estimator, joint_sim
     vsa_arm_launch --demo               # ... and move the arm through a few poses
     vsa_arm_launch --single-process     # all nodes in one process, one executor
     vsa_arm_launch --lockstep           # on the simulator's clock, as fast as it goes
@@ -13,7 +13,7 @@
 ``launch``/``launch_ros`` are not on PyPI, so this is plain Python.
 
 Processes (vsa_arm_bringup.suite.process_groups): by default two, ``control``
-(decoupler and the four motor_pid nodes on one executor) and ``plant``
+(decoupler, the four motor_pid nodes and the estimator on one executor) and ``plant``
 (joint_sim, or with --hardware the hardware_bridge, and drive_sim in a third,
 ``drives``); ``--single-process`` runs every node in the launcher's own
 process, ``--process-per-node`` one process each. A process is ``python -m

@@ -24,7 +24,7 @@ from collections import deque
 
 from .model import MOTORS
 
-COMMAND_STAMP_WINDOW = 256      # states: 0.256 s at 1 kHz, about motor_command_timeout
+COMMAND_STAMP_WINDOW = 256      # states (a default; joint_sim: motor_command_timeout x step_rate)
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 # topic -> (most writers expected, their type)
 EXPECTED_WRITERS = {

@@ -24,7 +24,9 @@ Reaction, from the event until the monitor re-arms (``reaction``, and
   hold there: the arm leaves the obstacle instead of pressing on, softly;
 * ``hold``: the position commands freeze at the measured position of the
   event (the arm stops pushing into the obstacle), stiffness unchanged;
-* ``halt``: stop: the caller zeroes the motors / quick-stops the drives.
+* ``halt``: as ``hold``, and the caller refuses setpoints until a re-arm (the
+  decoupler does; it does not quick-stop drives: the hardware bridge's
+  ``~/halt`` does).
 
 Times only move forward; a time earlier than the last one (a restarted
 clock) restarts the debounce and release timers.

@@ -62,9 +62,9 @@ class Gains:
     """PID gains and limits for one motor, SI at the gearbox output shaft.
 
     Defaults for the default arm (J = 0.0626 kg m^2, D_m = 0.02 N m s/rad,
-    6 N m torque limit) at 1 kHz: the PD part places a double pole near
-    omega_m = sqrt(p / J) = 113 rad/s with zeta = (d + D_m) / (2 sqrt(J p))
-    = 0.92 (the decoupler's motor_bandwidth assumes it); the spring load and
+    6 N m torque limit) at the 500 Hz loop: the PD part places its poles near
+    omega_m = sqrt(p / J) = 98 rad/s with zeta = (d + D_m) / (2 sqrt(J p))
+    = 1.3 (the decoupler's motor_bandwidth assumes 98); the spring load and
     the motor's inertia come as feed-forward torque in the setpoint, so the
     integral only trims model error (zero at i / p = 1 rad/s). Conditional
     integration, because back calculation drains the integrator while the P

@@ -5,7 +5,7 @@ Setup (paper section IV.C): the shoulder at K_d = 4 or 8 N m/rad (400, 800
 N cm/rad) starts at 30 or 60 deg with the forearm kept vertical (q2 = -q1,
 elbow K 10 N m/rad); the tip is driven down onto a stiff sensor: a floor
 (plant ContactParams, 1e6 N/m, Hunt-Crossley damping 5e6 N s/m^2, so that a
-strike lasts about 6 ms as in the paper; 4 RK4 sub-steps per 1 ms step) at
+strike lasts about 6 ms as in the paper; 4 RK4 sub-steps per 2 ms step) at
 the height the tip has at q1 = 20 deg, the shoulder commanded to -20 deg
 (through the sensor) at the suite's reference limits. The decoupler's
 collision reflex (``collision.reaction``: none, soften, retract, hold,
