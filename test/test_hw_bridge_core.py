@@ -308,3 +308,35 @@ def test_a_late_cycle_warns_in_its_report_window_only():
     assert message == 'position mode, following commands'
     assert float(values['rate_achieved_hz']) == pytest.approx(250.0, rel=0.01)   # not 375
     assert float(values['window_s']) == pytest.approx(1.0, rel=0.01)
+
+
+def test_a_latched_halt_is_no_stale_input_the_launcher_would_stop_the_suite_for():
+    from vsa_arm_bringup.watch import SuiteWatch
+    from vsa_arm_hw.bridge_bus import CycleStats
+    from vsa_arm_hw.diagnostics import entries
+    ls = Lockstep()
+    ls.configure()
+    enabled(ls)
+    stats = CycleStats()
+    stats.cycle(0.0)
+
+    def stalls_after(seconds):
+        watch = SuiteWatch(['hardware_bridge'], 3.0, 6.0)
+        found = []
+        for k in range(int(seconds) + 1):                  # a report a second
+            name, level, message, values = entries(ls.core, stats, ls.t)[0]
+            watch.update(float(k), name, level, message, values)
+            found += watch.stalled(float(k))
+        return found
+    ls.core.set_setpoint(ls.t, {m: 0.3 for m in ('shoulder_m1', 'shoulder_m2', 'elbow_m1',
+                                                 'elbow_m2')})
+    ls.cycle(60)                                           # 0.12 s > command_timeout
+    assert entries(ls.core, stats, ls.t)[0][3]['stale_inputs'] == \
+        'shoulder_m1,shoulder_m2,elbow_m1,elbow_m2'        # named, holding
+    ls.core.set_setpoint(ls.t, {'shoulder_m1': 0.3})
+    ls.core.halt('halt requested (~/halt)')
+    ls.cycle(5)
+    name, level, message, values = entries(ls.core, stats, ls.t)[0]
+    assert level == 2 and message.startswith('halted: halt requested')
+    assert values['stale_inputs'] == ''
+    assert stalls_after(10) == []                          # the suite runs on, arm held
