@@ -11,16 +11,20 @@ is one of its nodes) estimated/stiffness is within 2 % of joint_stiffness and
 estimated/external_torque within 5 % of the external_torque the simulator
 applies, once at rest; bad input is refused naming the field. The node's quick
 input check (inputs.checked_in_order) agrees with inputs.checked_joint_state.
+The node reports on /diagnostics like every node: idle (OK, saying so) with no
+subscriber, and at its update rate once one of its outputs has one.
 """
 
 import math
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
 
 from vsa_arm_control import model
 from vsa_arm_control.estimator import Estimator
+from vsa_arm_control.estimator_node import EstimatorNode
 from vsa_arm_control.model import ArmParams
 from vsa_arm_control.ros_common import float_array
 from vsa_arm_bringup.testing import SuiteHarness
@@ -169,3 +173,28 @@ def test_the_quick_input_check_agrees_with_checked_joint_state(names, position, 
                     for f in ('position', 'velocity', 'effort')}
         assert {f: tuple(v) if v is not None else None
                 for f, v in checked_in_order(*args).items()} == expected
+
+
+def test_the_node_reports_idle_then_its_update_rate_on_diagnostics(ros):
+    node = ros.add(EstimatorNode, namespace='/vsa_arm')
+    probe = ros.probe()
+    reports = probe.listen('/diagnostics', DiagnosticArray)
+    name = node.get_fully_qualified_name()
+
+    def latest():
+        found = [s for a in reports for s in a.status if s.name == name]
+        return (found[-1], {kv.key: kv.value for kv in found[-1].values}) if found else None
+    assert ros.spin_until(latest, timeout=10.0)
+    status, values = latest()
+    assert status.level == DiagnosticStatus.OK and status.message.startswith('idle')
+    assert values['active'] == 'false' and values['pid']
+    probe.listen('estimated/stiffness', Float64MultiArray)      # a subscriber: it wakes
+
+    def running():
+        got = latest()
+        return got and got[1]['active'] == 'true' and got[1]['cycles'] not in ('0', '1')
+    assert ros.spin_until(running, timeout=15.0)
+    status, values = latest()
+    assert status.message == 'running at 250 Hz', status.message
+    assert float(values['rate_nominal_hz']) == 250.0
+    assert {'joint_states_age_s', 'motor_states_age_s', 'spring_tension_age_s'} <= set(values)

@@ -10,7 +10,9 @@ age, one without a timeout only has its age reported; one older than its
 late age is named late (WARN) with its sender before its timeout, listed
 in late_inputs, until a new sample comes; a fault is an ERROR
 and named first; more missed cycles in the window than 1 % of a second's
-are a WARN (fewer are tolerated); the report carries every figure as text.
+are a WARN (fewer are tolerated); the report carries every figure as text;
+a paused loop (an idle node) says why while OK, and its next cycle after the
+pause is neither late nor missed.
 """
 
 import math
@@ -139,3 +141,15 @@ def test_an_input_older_than_its_late_age_is_named_late_with_its_sender_before_i
     assert h.late_inputs(1.3) == {'shoulder_m1': pytest.approx(0.3)}
     h.received('shoulder_m1', 1.3)
     assert h.late_inputs(1.3) == {} and dict(h.report(1.3).values)['late_inputs'] == ''
+
+
+def test_a_pause_is_no_gap_and_says_why_until_the_next_cycle():
+    h = LoopHealth(RATE)
+    run(h, [0.0, T])
+    h.pause('idle: nobody listens')
+    assert h.level(5.0) == (OK, 'idle: nobody listens')
+    run(h, [5.0, 5.0 + T])                            # 5 s later: no late, no missed
+    assert (h.late, h.missed) == (0, 0)
+    assert h.level(5.0 + T) == (OK, 'running at 500 Hz')
+    run(h, [5.0 + 4 * T])                             # an ordinary gap still counts
+    assert (h.late, h.missed) == (1, 2)

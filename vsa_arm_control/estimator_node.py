@@ -19,6 +19,10 @@ publish spring_tension for it; its observer restarts when it wakes. Layout label
 the output entries. Inputs are judged against estimator.INPUT_RANGES; a refused message
 is counted in ``rejections`` with a throttled warning naming the topic and field, and
 the last good value stays.
+Health on /diagnostics (vsa_arm_control.diagnostics), once a second: idle or active,
+the update rate while active (an idle spell is neither late nor missed cycles), each
+input's age (no timeout: an estimate is only as fresh as its inputs, and the loop does
+not depend on it).
 """
 
 import array
@@ -29,8 +33,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .estimator import ESTIMATOR_SCHEMA, INPUT_RANGES, Estimator
-from .diagnostics import steady_clock
+from .diagnostics import NodeHealth, steady_clock
 from .graph_watch import WriterWatch
+from .health import Input, LoopHealth
 from .inputs import Rejections, checked_array, checked_in_order
 from .model import JOINTS, MOTORS, arm_params_from
 from .plant_clock import UPDATE, PlantClock
@@ -41,6 +46,8 @@ from .ros_parameters import declare_schema, watch_parameters
 THROTTLE_S = 2.0
 DEMAND_CHECK_S = 0.5
 OUTPUTS = ('estimated/stiffness', 'estimated/spring_torque', 'estimated/external_torque')
+INPUTS = ('joint_states', 'motor_states', 'spring_tension')
+IDLE = 'idle: no subscriber to estimated/*'
 
 
 class EstimatorNode(PolledInputs, Node):
@@ -67,6 +74,12 @@ class EstimatorNode(PolledInputs, Node):
                           for topic, labels in LABELS.items()}
         self.writers = WriterWatch(self, {'joint_states': None, 'motor_states': None})
         self.create_timer(DEMAND_CHECK_S, self._on_demand, clock=steady_clock())
+        self._stamp_s = 0.0                    # the newest joint_states stamp [s]
+        self.health = NodeHealth(
+            self, LoopHealth(values['update_rate'], [Input(topic) for topic in INPUTS]),
+            extra=lambda _new_window: [('active', 'true' if self.active else 'false')],
+            clock=(lambda: self._stamp_s) if self.on_stamps else None)
+        self.health.core.pause(IDLE)
 
     def _on_demand(self):
         wanted = any(listeners.count for _, listeners in self.outputs.values())
@@ -79,6 +92,7 @@ class EstimatorNode(PolledInputs, Node):
                 self.destroy_timer(self._timer)
             self._inputs, self._timer, self._sample = [], None, None
             self.active, self._plant_clock = False, None
+            self.health.core.pause(IDLE)
             self.core.observer.reset()
             self.core.tensions = self.core.motor_angles = None
 
@@ -123,6 +137,8 @@ class EstimatorNode(PolledInputs, Node):
             return None
         stamp_ns = msg.stamp_ns
         self._sample = (stamp_ns * 1e-9, got['position'], got['velocity'], got['effort'])
+        self._stamp_s = self._sample[0]
+        self.health.received('joint_states')
         return stamp_ns
 
     def _on_motor_states(self, raw):
@@ -133,6 +149,7 @@ class EstimatorNode(PolledInputs, Node):
             self._refuse('motor_states', err)
             return
         self.core.motor_angles = got['position']
+        self.health.received('motor_states')
 
     def _on_tensions(self, raw):
         try:
@@ -140,8 +157,11 @@ class EstimatorNode(PolledInputs, Node):
                                                INPUT_RANGES['spring_tension']['data'])
         except ValueError as err:
             self._refuse('spring_tension', err)
+            return
+        self.health.received('spring_tension')
 
     def _update(self):
+        self.health.cycle()
         for subscription in self._inputs:
             if subscription in self._polled:
                 self.take_polled(subscription)

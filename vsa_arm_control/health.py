@@ -9,7 +9,8 @@
 
 Cycles: a cycle later than ``(1 + late_tolerance)`` nominal periods after the
 previous one is *late*; a gap of n periods (rounded) also counts n - 1
-*missed* cycles, the cycles that did not happen. The achieved rate, late and
+*missed* cycles, the cycles that did not happen (``pause()``: a loop that
+stops on purpose, its next cycle judged afresh). The achieved rate, late and
 missed cycles are counted over a window that ``report(..., new_window=True)``
 closes (the node reports once a second), and in totals since the start.
 Without a nominal rate (a lockstep plant: as fast as it can) only the
@@ -86,6 +87,7 @@ class LoopHealth:
         self.inputs = {i.name: i for i in inputs}
         self.last_input = {name: None for name in self.inputs}
         self.fault = ''                  # set by the node: a condition that is an ERROR
+        self.idle = ''                   # why the loop does not run on purpose (pause)
         self.cycles = self.late = self.missed = 0         # totals
         self._last_cycle = None
         self._window_start = None
@@ -98,6 +100,7 @@ class LoopHealth:
     def cycle(self, t):
         """One loop cycle at ``t`` [s]."""
         last, self._last_cycle = self._last_cycle, t
+        self.idle = ''
         self.cycles += 1
         window = self._window
         window[0] += 1
@@ -113,6 +116,12 @@ class LoopHealth:
             if missed > 0:
                 self.missed += missed
                 window[2] += missed
+
+    def pause(self, reason):
+        """The loop stops on purpose (an idle node; ``reason`` is the OK message until the
+        next cycle): the gap to that cycle is neither late nor missed."""
+        self._last_cycle = None
+        self.idle = reason
 
     def set_timeout(self, name, timeout):
         """A new timeout [s] for input ``name`` (a parameter changed)."""
@@ -166,8 +175,8 @@ class LoopHealth:
             problems.append((WARN, f'{missed} missed cycle{"s" if missed > 1 else ""} in the '
                              f'last {max(now - (self._window_start or now), 0.0):.1f} s'))
         if not problems:
-            return OK, 'running' if self.rate_hz is None else \
-                f'running at {self.rate_hz:g} Hz'
+            return OK, self.idle or ('running' if self.rate_hz is None else
+                                     f'running at {self.rate_hz:g} Hz')
         problems.sort(key=lambda p: -p[0])
         return problems[0][0], '; '.join(text for _, text in problems)
 
