@@ -3,7 +3,8 @@
 Pins:
 - ``setpoint`` delivers exactly one sensor_msgs/JointState (name, position) on
   /vsa_arm/joint_setpoint to a default-QoS subscriber before it exits, checks
-  names against the decoupler's ``joints``, and fails with 1 without a subscriber;
+  names against the decoupler's ``joints`` and values against its joint limits
+  (refused with 1, nothing sent), and fails with 1 without a subscriber;
 - ``stiffness`` sets ``<joint>.stiffness`` on /vsa_arm/decoupler through
   SetParameters, prints "Set parameter successful", or the node's refusal reason
   with exit code 1;
@@ -55,6 +56,9 @@ class StandInDecoupler(Node):
         self.declare_parameter('shoulder.stiffness', 5.0)
         self.declare_parameter('elbow.stiffness', 5.0)
         self.declare_parameter('gravity_compensation', True)
+        for name, value in (('model.limits.lower', [-2.0, -2.0]),
+                            ('model.limits.upper', [2.0, 2.0])):
+            self.declare_parameter(name, value, ParameterDescriptor(read_only=True))
         self.add_on_set_parameters_callback(self._on_set)
         self.setpoints = []
         self.create_subscription(JointState, 'joint_setpoint', self.setpoints.append, 10)
@@ -236,6 +240,15 @@ def test_setpoint_rejects_joints_the_decoupler_does_not_have(ros, run):
     rc, _, err = run('setpoint', 'wrist=0.1')
     assert rc == 1
     assert 'wrist' in err and 'shoulder, elbow' in err
+    ros.spin_for(0.2)
+    assert decoupler.setpoints == []
+
+
+def test_setpoint_beyond_the_joint_limits_is_refused_and_not_sent(ros, run):
+    decoupler = ros.add(StandInDecoupler)
+    rc, out, err = run('setpoint', 'shoulder=2.5')
+    assert rc == 1 and out == ''
+    assert 'shoulder 2.5 rad outside the joint limits [-2, 2] rad' in err
     ros.spin_for(0.2)
     assert decoupler.setpoints == []
 

@@ -4,9 +4,10 @@ Pins what the CLI and harness tests do not: ``wait_until_ready`` names what is
 missing (the decoupler, a plant publishing joint_states, or its messages) and
 returns once they are there; positions, velocities and stiffness by joint
 name; a refused stiffness comes back with the decoupler's reason and nothing
-changes; a setpoint for a joint the decoupler lacks is refused before it is
-sent; Trigger services are called; on a PolledInputs node the state streams
-are taken when read, never by the executor; and a script-style client with a
+changes; a setpoint for a joint the decoupler lacks, or beyond its joint
+limits (model.limits.*), is refused before it is sent, naming the limits;
+Trigger services are called; on a PolledInputs node the state streams are
+taken when read, never by the executor; and a script-style client with a
 context of its own works against nodes spun elsewhere.
 """
 
@@ -69,6 +70,11 @@ def test_a_setpoint_for_an_unknown_joint_is_refused_before_sending(ros):
     received = ros.probe().listen('joint_setpoint', JointState)
     with pytest.raises(ArmError, match='unknown joint.*wrist.*shoulder, elbow'):
         ros.client.send_setpoint(wrist=0.1)
+    with pytest.raises(ArmError, match=r'shoulder 2.5 rad outside the joint limits \[-2, 2\]'):
+        ros.client.send_setpoint(shoulder=2.5, elbow=0.0)
+    with pytest.raises(ArmError, match='elbow -1e.09 rad outside'):
+        ros.client.send_setpoint(elbow=-1e9)
+    assert ros.client.decoupler_limits() == {'shoulder': (-2.0, 2.0), 'elbow': (-2.0, 2.0)}
     with pytest.raises(ValueError, match='finite'):
         ros.client.send_setpoint(shoulder=float('nan'))
     ros.client.send_setpoint(shoulder=0.1)

@@ -44,6 +44,7 @@ class ArmClient(RosClient):
         super().__init__(node, executor, **kwargs)
         self.joints = list(joints)
         self._decoupler_joints = None
+        self._decoupler_limits = None
 
     def joint_state(self):
         """The newest joint_states message (q, q', tau_E), or None."""
@@ -129,14 +130,16 @@ class ArmClient(RosClient):
     def send_setpoint(self, positions=None, *, timeout=None, **joints):
         """Send q_d [rad] by joint name on joint_setpoint, acknowledged by its readers.
 
-        Joint names are checked against the decoupler's ``joints`` when the
-        decoupler is a subscriber (it would only log a refusal). Returns the values.
+        Joint names and values are checked against the decoupler's ``joints`` and
+        joint limits (``model.limits.*``) when the decoupler is a subscriber: it
+        would only log its refusal, so an ArmError says it here. Returns the values.
         """
         values = finite_values({**(positions or {}), **joints}, 'rad')
         topic = self.resolve('joint_setpoint')
         pub = self.publisher(topic, JointState, 1, timeout)
         if self.resolve_node('decoupler') in self.subscriber_nodes(topic, timeout):
             self._check_joints(values, timeout)
+            self._check_limits(values, timeout)
         self._publish_acked(pub, joint_state(values, values.values()), timeout)
         return values
 
@@ -158,6 +161,26 @@ class ArmClient(RosClient):
             if value.type == ParameterType.PARAMETER_STRING_ARRAY:
                 self._decoupler_joints = list(value.string_array_value)
         return self._decoupler_joints
+
+    def decoupler_limits(self, timeout=None):
+        """{joint: (lower, upper) [rad]} of the decoupler's read-only joint limits (cached),
+        or None if it has none."""
+        if self._decoupler_limits is None:
+            joints = self.decoupler_joints(timeout)
+            got = self.get_parameters('decoupler', ['model.limits.lower',
+                                                    'model.limits.upper'], timeout)
+            lower, upper = got['model.limits.lower'], got['model.limits.upper']
+            if joints and lower is not None and upper is not None:
+                self._decoupler_limits = dict(zip(joints, zip(lower, upper)))
+        return self._decoupler_limits
+
+    def _check_limits(self, values, timeout):
+        limits = self.decoupler_limits(timeout) or {}
+        for joint, q in values.items():
+            if joint in limits and not limits[joint][0] <= q <= limits[joint][1]:
+                raise ArmError(f'{joint} {q:g} rad outside the joint limits '
+                               f'[{limits[joint][0]:g}, {limits[joint][1]:g}] rad: the '
+                               'decoupler would refuse it; not sent')
 
     def _check_joints(self, names, timeout):
         joints = self.decoupler_joints(timeout)
