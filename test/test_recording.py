@@ -11,7 +11,9 @@
 * BagRecorder: ``close()`` records every message waiting in its subscriptions
   (a backlog on 25 topics, nothing spun); ``on_subscribed`` hears of each new
   subscription; ``summary()`` counts the bag and names the expected nodes it
-  has not discovered;
+  has not discovered; the suite's inputs (``inputs``) are subscribed from the
+  start, so a publisher that lives for one message (a ``vsa_arm`` command) is
+  recorded with no discovery look in between;
 * ``vsa_arm_launch --record`` says when it starts recording a topic (the
   launcher discovers each process on its own, up to seconds apart); ended by
   SIGTERM it leaves a bag that opens and holds the loop's topics, and every
@@ -31,6 +33,7 @@ import time
 
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
@@ -39,7 +42,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from vsa_arm_bringup import cli
 from vsa_arm_bringup.client import ArmClient
-from vsa_arm_bringup.recording import BagRecorder, BagWriter, float_array_cdr, typestore
+from vsa_arm_bringup.recording import BagRecorder, BagWriter, float_array_cdr, suite_inputs, \
+    typestore
 from vsa_arm_bringup.scenarios import impact_load
 from vsa_arm_bringup.scenarios.runner import run_scenario
 from vsa_arm_bringup.testing import reserved_domain
@@ -147,6 +151,25 @@ def test_recorder_close_records_every_waiting_message(ros, tmp_path):
     assert recorder.summary(['/vsa_arm/sender', '/vsa_arm/nobody']) == \
         f'{tmp_path / "bag"}: 200 messages on 25 topics; not discovered, so not ' \
         'recorded: /vsa_arm/nobody'
+
+
+def test_the_suites_inputs_are_recorded_from_a_publisher_that_lives_a_moment(ros, tmp_path):
+    inputs = suite_inputs('/vsa_arm')
+    assert '/vsa_arm/joint_setpoint' in inputs and '/vsa_arm/stiffness_setpoint' in inputs
+    recorder = BagRecorder(ros.add(Node, node_name='recorder'), tmp_path / 'bag',
+                           discover_period=0.0, inputs=inputs)     # no discovery looks
+    try:
+        cli = ros.add(Node, node_name='cli', namespace='/vsa_arm')
+        pub = cli.create_publisher(JointState, 'joint_setpoint', 10)
+        ros.wait_for_subscribers(pub)
+        pub.publish(JointState(name=['shoulder'], position=[0.5]))
+        assert ros.spin_until(lambda: pub.wait_for_all_acked(Duration(seconds=0.1)))
+        cli.destroy_publisher(pub)
+    finally:
+        recorder.close()
+    bag = read_bag(tmp_path / 'bag')
+    assert [list(m.position) for _, m in bag['/vsa_arm/joint_setpoint']] == [[0.5]]
+    assert '/vsa_arm/payload' not in bag                 # subscribed, nothing came
 
 
 def recorded_bytes(path):

@@ -49,6 +49,20 @@ DISCOVER_PERIOD = 0.5        # s between looks for new topics
 # Left out by default: 1 kHz diagnostics that are only published while subscribed
 # (each costs its node a message per cycle): the PIDs' terms, joint_sim's status.
 DEFAULT_EXCLUDE = ('*/pid_state', '*/joint_sim/status')
+# The suite's inputs (relative to its namespace), subscribed from the start: their
+# publishers may live a moment only (a vsa_arm command), shorter than a discovery look.
+SUITE_INPUTS = {'joint_setpoint': 'sensor_msgs/msg/JointState',
+                'stiffness_setpoint': 'std_msgs/msg/Float64MultiArray',
+                'external_torque': 'std_msgs/msg/Float64MultiArray',
+                'payload': 'std_msgs/msg/Float64MultiArray'}
+
+
+def suite_inputs(namespace) -> dict:
+    """{full topic: type} of SUITE_INPUTS in ``namespace``."""
+    return {f'{namespace.rstrip("/")}/{topic}': msgtype
+            for topic, msgtype in SUITE_INPUTS.items()}
+
+
 _STOP = object()
 
 
@@ -149,11 +163,14 @@ class BagRecorder:
     takes what is waiting in the subscriptions, then closes the bag.
     on_subscribed(topics, seconds): called from ``discover`` with the topics
     it has just subscribed to and the time since the recorder started [s].
+    inputs: {full topic: type} subscribed at once, before any publisher is seen
+    (reliable, as the suite's clients publish), so a publisher that lives a moment
+    (a CLI command) is recorded too; a recorded topic among them only.
     """
 
     def __init__(self, node, path=None, topics=None, exclude=DEFAULT_EXCLUDE, storage='mcap',
                  depth=DEPTH, on_message=None, discover_period=DISCOVER_PERIOD,
-                 on_subscribed=None):
+                 on_subscribed=None, inputs=None):
         self.node = node
         self.writer = BagWriter(path, storage) if path is not None else None
         self.wanted = None if topics is None else set(topics)
@@ -164,6 +181,10 @@ class BagRecorder:
         self.started = time.monotonic()
         self.subscriptions = {}              # topic -> (subscription, type name)
         self.lost = {}                       # topic -> messages DDS reported lost
+        ready = [topic for topic, msgtype in (inputs or {}).items()
+                 if self._recorded(topic) and self._subscribe(topic, msgtype)]
+        if ready and on_subscribed is not None:
+            on_subscribed(ready, 0.0)
         self.discover()
         self._timer = node.create_timer(discover_period, self.discover) \
             if discover_period else None
@@ -175,41 +196,45 @@ class BagRecorder:
 
     def discover(self):
         """Subscribe to the recorded topics that have appeared since the last look."""
-        from rclpy.event_handler import SubscriptionEventCallbacks
-        from vsa_arm_control.ros_common import clock_ns
-
-        from .messages import message_class
         from .ros_client import matching_qos
-        clock = self.node.get_clock()
         new = []
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subscriptions or not self._recorded(topic) or len(types) != 1:
                 continue
             infos = self.node.get_publishers_info_by_topic(topic)
-            if not infos:
-                continue
-            try:
-                cls = message_class(types[0])
-            except ValueError:
-                continue
-            msgtype = types[0]
-
-            def callback(raw, topic=topic, msgtype=msgtype):
-                stamp = clock_ns(clock)
-                if self.writer is not None:
-                    self.writer.write(topic, msgtype, stamp, raw)
-                if self.on_message is not None:
-                    self.on_message(topic, raw, stamp)
-
-            def lost(info, topic=topic):
-                self.lost[topic] = info.total_count
-            sub = self.node.create_subscription(
-                cls, topic, callback, matching_qos(infos, self.depth), raw=True,
-                event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
-            self.subscriptions[topic] = (sub, msgtype)
-            new.append(topic)
+            if infos and self._subscribe(topic, types[0], matching_qos(infos, self.depth)):
+                new.append(topic)
         if new and self.on_subscribed is not None:
             self.on_subscribed(new, time.monotonic() - self.started)
+
+    def _subscribe(self, topic, msgtype, qos=None):
+        """Record ``topic`` of ``msgtype`` from now on (``qos`` None: reliable, volatile);
+        False for a type unknown here."""
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        from rclpy.qos import QoSProfile
+        from vsa_arm_control.ros_common import clock_ns
+
+        from .messages import message_class
+        try:
+            cls = message_class(msgtype)
+        except ValueError:
+            return False
+        clock = self.node.get_clock()
+
+        def callback(raw):
+            stamp = clock_ns(clock)
+            if self.writer is not None:
+                self.writer.write(topic, msgtype, stamp, raw)
+            if self.on_message is not None:
+                self.on_message(topic, raw, stamp)
+
+        def lost(info):
+            self.lost[topic] = info.total_count
+        sub = self.node.create_subscription(
+            cls, topic, callback, qos or QoSProfile(depth=self.depth), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
+        self.subscriptions[topic] = (sub, msgtype)
+        return True
 
     def take_waiting(self):
         """Record what waits in the subscriptions now, without the executor (a spin

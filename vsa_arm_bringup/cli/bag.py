@@ -160,7 +160,7 @@ def _raise_stop(_signum, _frame):
 
 def record(args):
     """Record topics into a rosbag2 directory until Ctrl-C, SIGTERM or --duration."""
-    from ..recording import DEFAULT_EXCLUDE, BagRecorder
+    from ..recording import DEFAULT_EXCLUDE, BagRecorder, suite_inputs
     if os.path.exists(args.bag):
         raise UsageError(f'{args.bag} exists already')
     topics = [topic_name(t, args.namespace) for t in args.topics] or None
@@ -168,7 +168,8 @@ def record(args):
     previous = signal.signal(signal.SIGTERM, _raise_stop)
     try:
         with client(args) as arm:
-            recorder = BagRecorder(arm.node, args.bag, topics, exclude, args.storage)
+            recorder = BagRecorder(arm.node, args.bag, topics, exclude, args.storage,
+                                   inputs=suite_inputs(args.namespace))
             print(f'recording into {args.bag} (Ctrl-C stops)', file=sys.stderr, flush=True)
             end = time.monotonic() + args.duration if args.duration > 0 else math.inf
             try:
