@@ -18,7 +18,9 @@ Pins:
   limit, and so does a --bridge-param limits.acceleration; in effort mode (no
   target shaping) the launcher sets it to 0;
 - the CLI drives the bridge: ``vsa_arm lifecycle`` reads and changes its
-  lifecycle state, ``vsa_arm trigger`` calls its ~/halt and ~/recover.
+  lifecycle state, ``vsa_arm trigger`` calls its ~/halt and ~/recover (a halt
+  held beyond twice --stall-timeout is no stall: the suite runs on); a plain
+  node is named as no lifecycle node.
 """
 
 import contextlib
@@ -27,6 +29,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 
 import pytest
 from sensor_msgs.msg import JointState
@@ -157,20 +160,24 @@ def test_the_cli_drives_the_bridges_lifecycle_halt_and_recover():
     def drive(env):
         seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge'))
         seen.append(vsa_arm(env, 'trigger', 'hardware_bridge/halt'))
+        time.sleep(6.5)        # > twice --stall-timeout (3 s): a halt is no stall, it runs on
         seen.append(vsa_arm(env, 'trigger', 'hardware_bridge/recover'))
         seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge', 'deactivate'))
         seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge'))
         seen.append(vsa_arm(env, 'lifecycle', 'hardware_bridge', 'activate'))
         seen.append(vsa_arm(env, 'trigger', 'hardware_bridge/no_such_service', '-t', '2'))
+        seen.append(vsa_arm(env, 'lifecycle', 'decoupler', '-t', '2'))
     code, log, _q, _sim = launch_and_move(then=drive)
-    assert len(seen) == 7, log[-3000:]
-    (get, halt, recover, deactivate, inactive, activate, missing) = seen
+    assert len(seen) == 8, log[-3000:]
+    assert code == 0 and 'stalled' not in log, log[-3000:]
+    (get, halt, recover, deactivate, inactive, activate, missing, plain) = seen
     assert get == (0, 'active\n'), get
     assert halt[0] == 0 and recover[0] == 0, (halt, recover, log[-3000:])
     assert deactivate[0] == 0 and 'deactivate -> inactive' in deactivate[1], deactivate
     assert inactive == (0, 'inactive\n'), inactive
     assert activate[0] == 0 and 'activate -> active' in activate[1], activate
     assert missing[0] == 1 and 'not available' in missing[1], missing
+    assert plain[0] == 1 and '/vsa_arm/decoupler is not a lifecycle node' in plain[1], plain
 
 
 def test_simulated_drives_start_before_the_bridge_in_every_layout():

@@ -52,9 +52,10 @@ def sections():
            '`config/hardware.yaml` sets the rig\'s values.', without_model(BRIDGE_SCHEMA))
     yield ('drive_sim', 'The simulated CiA 402 drives on the plant.',
            without_model(DRIVE_SIM_SCHEMA))
-    yield ('model (every node)', 'The arm model, read-only, declared by every node under '
-           '`model.` from the `/**` section of the params file; values not in the paper are '
-           'marked ASSUMPTION there.', model)
+    yield ('model (every node but motor_pid)', 'The arm model, read-only, declared under '
+           '`model.` by the decoupler, the estimator, joint_sim, hardware_bridge and drive_sim '
+           '(a PID needs no model) from the `/**` section of the params file; values not in '
+           'the paper are marked ASSUMPTION there.', model)
 
 
 def render():

@@ -3,7 +3,7 @@
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 
-from .base import CliError, client
+from .base import ArmError, CliError, client
 
 EXAMPLES = ['vsa_arm lifecycle hardware_bridge',
             'vsa_arm lifecycle hardware_bridge configure',
@@ -26,11 +26,28 @@ def state(arm, node):
     return arm.call(GetState, f'{node}/get_state', GetState.Request(), node=node).current_state
 
 
+def not_lifecycle(arm, node):
+    """True for a node that runs and offers services, none of them lifecycle ones."""
+    if node not in arm.node_names():
+        return False
+    namespace, _, name = node.rpartition('/')
+    services = {s for s, _ in arm.node.get_service_names_and_types_by_node(name,
+                                                                           namespace or '/')}
+    return bool(services) and f'{node}/get_state' not in services
+
+
 def main(args):
     with client(args) as arm:
         node = arm.resolve_node(args.node)
+        try:
+            now = state(arm, node).label
+        except ArmError:
+            if not_lifecycle(arm, node):       # judged once its services had time to show
+                raise CliError(f'{node} is not a lifecycle node (no {node}/get_state '
+                               'service)') from None
+            raise
         if args.transition is None:
-            print(state(arm, node).label)
+            print(now)
             return 0
         request = ChangeState.Request()
         request.transition.id = TRANSITIONS[args.transition]
