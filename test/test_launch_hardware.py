@@ -233,5 +233,19 @@ def test_bridge_params_override_the_launchers_choices():
     specs, _ = hardware_specs(args, 'two', 3)
     decoupler = next(s for s in specs if s.name == 'decoupler').parameters
     assert decoupler['motor_acceleration_limit'] == 60.0
+    bridge = next(s for s in specs if s.name == 'hardware_bridge').parameters
+    assert type(bridge['limits.acceleration']) is float        # 60 is a double here
     with pytest.raises(SystemExit):
         parse_args(['--hardware', '--bridge-param', 'rate=250'])
+
+
+@pytest.mark.parametrize('param, reason', [
+    ('nosuch:=1', 'nosuch: hardware_bridge has no such parameter'),
+    ('watchdog.max_missed_cyles:=1000', 'no such parameter'),        # a typo
+    ('limits.acceleration:=-1', 'outside'),
+    ('watchdog.max_missed_cycles:=10.5', 'must be an integer')])
+def test_a_bridge_param_the_bridge_would_not_take_is_a_usage_error(param, reason, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        parse_args(['--hardware', '--simulated-drives', '--bridge-param', param])
+    assert exit_.value.code == 2
+    assert reason in capsys.readouterr().err

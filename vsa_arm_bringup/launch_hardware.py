@@ -73,6 +73,25 @@ def bridge_param(text):
     return name, yaml.safe_load(value)
 
 
+def bridge_overrides(pairs):
+    """({name: value} of --bridge-param, an integer given for a double as a float), or
+    ValueError naming an unknown parameter or a value its schema refuses."""
+    from vsa_arm_hw.params import BRIDGE_SCHEMA
+    out = {}
+    for name, value in pairs:
+        if name not in BRIDGE_SCHEMA:
+            raise ValueError(f'--bridge-param {name}: hardware_bridge has no such parameter '
+                             '(docs/parameters.md, hardware_bridge)')
+        param = BRIDGE_SCHEMA[name]
+        if param.type == 'double' and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        problem = param.problem(value)
+        if problem:
+            raise ValueError(f'--bridge-param {problem}')
+        out[name] = value
+    return out
+
+
 def check_arguments(args):
     """A reason why the hardware options do not fit together, or None."""
     if not args.hardware:
@@ -89,6 +108,10 @@ def check_arguments(args):
         return '--lockstep runs on the simulator\'s clock: not with --hardware'
     if args.simulated_drives and (args.can_interface or args.can_channel or args.can_bitrate):
         return '--can-* choose the rig\'s bus: not with --simulated-drives'
+    try:
+        bridge_overrides(args.bridge_param)
+    except ValueError as err:
+        return str(err)
     return None
 
 
@@ -112,7 +135,7 @@ def hardware_specs(args, layout, domain_id):
                            activate=True if args.activate else None,
                            interface=args.can_interface, channel=args.can_channel,
                            bitrate=args.can_bitrate, domain_id=domain_id)
-    given = dict(args.bridge_param)
+    given = bridge_overrides(args.bridge_param)
     bus = {}
     if args.simulated_drives and layout == 'single':     # one process: no sockets needed
         bus = {'bus.interface': 'virtual', 'bus.channel': f'vsa_arm_{uuid.uuid4().hex}',
