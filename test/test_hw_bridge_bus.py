@@ -7,15 +7,18 @@ does not judge the cycles whose replies wait unread in the receive queue: no rep
 counts as missed, the watchdog does not trip, the drives stay enabled, and the delay
 is named in a warning. (Judging them, the bridge counted a starved reception thread
 as bus silence.) Held up for the cycles of ``heartbeat.consumer_time`` it trips,
-naming the reception, not the drives.
+naming the reception, not the drives. A bus that does not open (no such
+SocketCAN interface) is a ConfigureError naming the bus and what to check.
 """
 
 import threading
 import time
 import uuid
 
+import pytest
+
 from polling import wait_for
-from vsa_arm_hw.bridge_bus import BridgeBus
+from vsa_arm_hw.bridge_bus import BridgeBus, ConfigureError
 from vsa_arm_hw.bus import open_bus
 from vsa_arm_hw.params import bridge_config, default_values
 from vsa_arm_sim.drive_sim import DriveSimConfig, DriveSimulator, default_wiring
@@ -70,3 +73,16 @@ def test_a_held_up_reception_leaves_its_cycles_unjudged_and_is_named():
 def test_a_reception_behind_for_the_consumer_time_trips_naming_it():
     trip, _events, _enabled = held_up_reception(consumer_time=0.3)
     assert trip is not None and trip.startswith('reception behind the bus'), trip
+
+
+def test_a_bus_that_does_not_open_is_a_configure_error_naming_it():
+    config = bridge_config(default_values(**{'bus.interface': 'socketcan',
+                                             'bus.channel': 'vsa_arm_no_can9'}))
+    bus = BridgeBus(config, lambda _m: None, lambda level, text: None)
+    with pytest.raises(ConfigureError) as err:
+        bus.connect()
+    text = str(err.value)
+    assert text.startswith('cannot open the CAN bus (socketcan vsa_arm_no_can9): ')
+    assert 'ip link set vsa_arm_no_can9 up type can bitrate 1000000' in text
+    assert 'vsa_arm lifecycle hardware_bridge configure' in text
+    bus.shutdown()

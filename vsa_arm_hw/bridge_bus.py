@@ -22,6 +22,15 @@ from .bus import GatedNetwork, open_bus, waiting_frames
 from .diagnostics import HoldUps
 
 
+def open_failure(interface, channel, bitrate, exc) -> str:
+    """Why the bus did not open, and what to check (a configure can be retried)."""
+    text = f'cannot open the CAN bus ({interface} {channel}): {exc}'
+    if interface == 'socketcan':
+        text += (f'; is {channel} there and up (ip link set {channel} up type can bitrate '
+                 f'{bitrate})?')
+    return text + ' Retry: vsa_arm lifecycle hardware_bridge configure'
+
+
 class ConfigureError(RuntimeError):
     """A drive could not be set up; the message names it and what failed."""
 
@@ -69,7 +78,12 @@ class BridgeBus:
     def connect(self):
         from .od import drive_object_dictionary
         v, c = self.config.values, self.config
-        bus = open_bus(v['bus.interface'], v['bus.channel'], v['bus.bitrate'], v['bus.port'])
+        try:
+            bus = open_bus(v['bus.interface'], v['bus.channel'], v['bus.bitrate'],
+                           v['bus.port'])
+        except (OSError, can.CanError, ValueError) as exc:
+            raise ConfigureError(open_failure(v['bus.interface'], v['bus.channel'],
+                                              v['bus.bitrate'], exc)) from None
         self.network = GatedNetwork(bus, notifier=False)    # read by our reception thread
         self._sender_stamps = isinstance(bus, VirtualBus)
         tension = None if c.tension_object is None else \
