@@ -13,7 +13,8 @@ node raised (an exception in a callback ends the spin and fails the test),
 and that the arm stayed within 0.01 rad of its pose. Plus: motor_command
 unstamped or with an invented stamp (command authority), joint_states whose
 stamp goes back (the decoupler), a writer of another type and a second writer
-on each loop topic (the graph checks name them), motor_states before the
+on each loop topic (the graph checks name them; one node name seen twice, as
+after a process restart, is explained), motor_states before the
 decoupler starts. At the end: no collision was detected, and /rosout carries a
 warning naming each refused topic.
 
@@ -454,3 +455,14 @@ def test_the_docs_state_this_matrix_and_the_current_ranges():
     result = subprocess.run([sys.executable, str(tool), '--check'], capture_output=True,
                             text=True)
     assert result.returncode == 0, result.stderr
+
+
+def test_a_node_name_seen_twice_among_the_writers_is_explained():
+    from vsa_arm_control.authority import writer_problem
+    kind = 'sensor_msgs/msg/JointState'
+    twice = writer_problem('joint_states', [('/vsa_arm/joint_sim', kind)] * 2)
+    assert '2 writers, expected at most 1' in twice
+    assert "a restarted process's old endpoints" in twice
+    two = writer_problem('joint_states', [('/vsa_arm/joint_sim', kind), ('/x/sim', kind)])
+    assert '2 writers' in two and 'restarted' not in two
+    assert writer_problem('joint_states', [('/vsa_arm/joint_sim', kind)]) is None

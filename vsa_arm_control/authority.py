@@ -108,5 +108,8 @@ def writer_problem(topic, writers, own=None, expected=None):
                         f'{", ".join(sorted(names))}')
     if not problems:
         return None
+    if len(set(names)) < len(names):     # one node name twice
+        problems.append('a node name seen twice is a restarted process\'s old endpoints '
+                        'until discovery drops them, or a second suite')
     return f'{topic}: ' + '; '.join(problems) + (
         ' (this node cannot tell their messages apart: check what runs on this domain)')
