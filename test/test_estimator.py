@@ -195,6 +195,6 @@ def test_the_node_reports_idle_then_its_update_rate_on_diagnostics(ros):
         return got and got[1]['active'] == 'true' and got[1]['cycles'] not in ('0', '1')
     assert ros.spin_until(running, timeout=15.0)
     status, values = latest()
-    assert status.message == 'running at 250 Hz', status.message
+    assert status.level <= DiagnosticStatus.WARN, status.message   # WARN: missed, if loaded
     assert float(values['rate_nominal_hz']) == 250.0
     assert {'joint_states_age_s', 'motor_states_age_s', 'spring_tension_age_s'} <= set(values)

@@ -12,7 +12,7 @@ in late_inputs, until a new sample comes; a fault is an ERROR
 and named first; more missed cycles in the window than 1 % of a second's
 are a WARN (fewer are tolerated); the report carries every figure as text;
 a paused loop (an idle node) says why while OK, and its next cycle after the
-pause is neither late nor missed.
+pause is neither late nor missed and opens a window without the idle time.
 """
 
 import math
@@ -148,8 +148,9 @@ def test_a_pause_is_no_gap_and_says_why_until_the_next_cycle():
     run(h, [0.0, T])
     h.pause('idle: nobody listens')
     assert h.level(5.0) == (OK, 'idle: nobody listens')
-    run(h, [5.0, 5.0 + T])                            # 5 s later: no late, no missed
+    run(h, [5.0 + k * T for k in range(251)])          # 5 s later: no late, no missed
     assert (h.late, h.missed) == (0, 0)
-    assert h.level(5.0 + T) == (OK, 'running at 500 Hz')
-    run(h, [5.0 + 4 * T])                             # an ordinary gap still counts
+    assert h.level(5.5) == (OK, 'running at 500 Hz')
+    assert h.achieved_rate(5.5) == pytest.approx(502.0)   # the idle time not in it
+    run(h, [5.5 + 3 * T])                             # an ordinary gap still counts
     assert (h.late, h.missed) == (1, 2)

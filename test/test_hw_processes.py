@@ -105,8 +105,10 @@ def _documented_command(script, *files, port_file):
 
 def test_the_documented_drive_sim_and_bridge_commands_reach_active(ros):
     port = 45000 + (os.getpid() * 11 + ros.domain_id + 5000) % 10000
-    nodes = ('drive_sim', 'hardware_bridge')
-    ports = overrides_file({name: {'bus.port': port} for name in nodes}, '/vsa_arm')
+    # last: a private UDP port for both, and the bridge on the tests' timing (a loaded
+    # machine must not trip it while it enables)
+    ports = overrides_file({'drive_sim': {'bus.port': port},
+                            'hardware_bridge': {'bus.port': port, **CI_TIMING}}, '/vsa_arm')
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id))
     probe = ros.probe()
     joints = probe.listen('joint_states', JointState, keep=5)
@@ -131,7 +133,9 @@ def test_the_documented_drive_sim_and_bridge_commands_reach_active(ros):
                                     ['autostart', 'bus.interface', 'bus.channel',
                                      'watchdog.max_missed_cycles'])
         assert bridge == {'autostart': 'activate', 'bus.interface': 'udp_multicast',
-                          'bus.channel': '239.74.163.2', 'watchdog.max_missed_cycles': 125}
+                          'bus.channel': '239.74.163.2',
+                          'watchdog.max_missed_cycles': CI_TIMING.get(
+                              'watchdog.max_missed_cycles', 125)}
     finally:
         for proc in reversed(procs):
             if proc.poll() is None:

@@ -235,6 +235,11 @@ def test_bridge_params_override_the_launchers_choices():
     assert decoupler['motor_acceleration_limit'] == 60.0
     bridge = next(s for s in specs if s.name == 'hardware_bridge').parameters
     assert type(bridge['limits.acceleration']) is float        # 60 is a double here
+    args = parse_args(['--hardware', '--simulated-drives', '--bridge-param',
+                       'zeroing.motor_positions:=[0, 0, 0.5, 1]'])
+    bridge = next(s for s in hardware_specs(args, 'two', 3)[0]
+                  if s.name == 'hardware_bridge').parameters
+    assert [type(v) for v in bridge['zeroing.motor_positions']] == [float] * 4
     with pytest.raises(SystemExit):
         parse_args(['--hardware', '--bridge-param', 'rate=250'])
 

@@ -13,7 +13,8 @@
   subscription; ``summary()`` counts the bag and names the expected nodes it
   has not discovered; the suite's inputs (``inputs``) are subscribed from the
   start, so a publisher that lives for one message (a ``vsa_arm`` command) is
-  recorded with no discovery look in between;
+  recorded with no discovery look in between, and a setpoint still needs the
+  decoupler (the recorder alone is refused);
 * ``vsa_arm_launch --record`` says when it starts recording a topic (the
   launcher discovers each process on its own, up to seconds apart); ended by
   SIGTERM it leaves a bag that opens and holds the loop's topics, and every
@@ -35,13 +36,14 @@ import numpy as np
 import pytest
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from vsa_arm_bringup import cli
-from vsa_arm_bringup.client import ArmClient
+from vsa_arm_bringup.client import ArmClient, ArmError
 from vsa_arm_bringup.recording import BagRecorder, BagWriter, float_array_cdr, suite_inputs, \
     typestore
 from vsa_arm_bringup.scenarios import impact_load
@@ -170,6 +172,35 @@ def test_the_suites_inputs_are_recorded_from_a_publisher_that_lives_a_moment(ros
     bag = read_bag(tmp_path / 'bag')
     assert [list(m.position) for _, m in bag['/vsa_arm/joint_setpoint']] == [[0.5]]
     assert '/vsa_arm/payload' not in bag                 # subscribed, nothing came
+
+
+def test_an_input_from_a_best_effort_publisher_is_recorded_once_it_shows(ros, tmp_path):
+    got = []
+    recorder = BagRecorder(ros.add(Node, node_name='recorder'), tmp_path / 'bag',
+                           discover_period=0.05, inputs=suite_inputs('/vsa_arm'),
+                           on_message=lambda topic, raw, stamp: got.append(topic))
+    try:
+        sender = ros.add(Node, node_name='sender', namespace='/vsa_arm')
+        pub = sender.create_publisher(Float64MultiArray, 'external_torque',
+                                      qos_profile_sensor_data)
+        assert ros.spin_until(lambda: pub.get_subscription_count() == 1)   # re-subscribed
+        for i in range(3):
+            pub.publish(Float64MultiArray(data=[float(i), 0.0]))
+        assert ros.spin_until(lambda: len(got) >= 3)
+    finally:
+        recorder.close()
+    bag = read_bag(tmp_path / 'bag')
+    assert [m.data[0] for _, m in bag['/vsa_arm/external_torque']] == [0.0, 1.0, 2.0]
+
+
+def test_a_setpoint_needs_the_decoupler_not_only_a_recorder(ros, tmp_path):
+    recorder = BagRecorder(ros.add(Node, node_name='recorder'), tmp_path / 'bag',
+                           discover_period=0.0, inputs=suite_inputs('/vsa_arm'))
+    try:
+        with pytest.raises(ArmError, match='decoupler is not subscribed'):
+            ros.client.send_setpoint(shoulder=0.5, timeout=1.0)
+    finally:
+        recorder.close()
 
 
 def recorded_bytes(path):

@@ -145,6 +145,9 @@ def test_overrides_nest_dotted_names_and_refuse_a_clash():
         {'bus': {'port': 1, 'channel': 'c'}, 'rate': 2.0}
     with pytest.raises(ValueError, match='also a group'):
         nested({'bus.port': 1, 'bus': 2})
+    inner = {'x': 1}
+    assert nested({'a': inner, 'a.y': 2}) == {'a': {'x': 1, 'y': 2}}
+    assert inner == {'x': 1}                     # the caller's dict is left alone
 
 
 def test_the_overrides_file_wins_over_two_earlier_nested_files(tmp_path):

@@ -21,6 +21,7 @@ import math
 import time
 
 from rcl_interfaces.msg import ParameterType
+from rclpy.qos import DurabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -130,16 +131,29 @@ class ArmClient(RosClient):
     def send_setpoint(self, positions=None, *, timeout=None, **joints):
         """Send q_d [rad] by joint name on joint_setpoint, acknowledged by its readers.
 
-        Joint names and values are checked against the decoupler's ``joints`` and
-        joint limits (``model.limits.*``) when the decoupler is a subscriber: it
-        would only log its refusal, so an ArmError says it here. Returns the values.
+        It waits for the decoupler among the topic's subscribers (ArmError without
+        it: a recorder or a probe is not who must get it), then checks the joint
+        names and values against the decoupler's ``joints`` and joint limits
+        (``model.limits.*``): it would only log its refusal, so an ArmError says it
+        here. Returns the values.
         """
         values = finite_values({**(positions or {}), **joints}, 'rad')
         topic = self.resolve('joint_setpoint')
         pub = self.publisher(topic, JointState, 1, timeout)
-        if self.resolve_node('decoupler') in self.subscriber_nodes(topic, timeout):
-            self._check_joints(values, timeout)
-            self._check_limits(values, timeout)
+        decoupler = self.resolve_node('decoupler')
+
+        def decoupler_matched():   # another reader (a recorder) may match first: wait for it
+            infos = self.node.get_subscriptions_info_by_topic(topic)
+            matchable = [i for i in infos       # a transient-local reader never matches ours
+                         if i.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL]
+            return decoupler in self.subscriber_nodes(topic, 0.0) and \
+                pub.get_subscription_count() >= len(matchable)
+        if not self.spin_until(decoupler_matched, self._t(timeout)):
+            raise ArmError(f'{decoupler} is not subscribed to {topic} (subscribers: '
+                           f'{", ".join(self.subscriber_nodes(topic, 0.0)) or "none"}); '
+                           f'{self.hint()}')
+        self._check_joints(values, timeout)
+        self._check_limits(values, timeout)
         self._publish_acked(pub, joint_state(values, values.values()), timeout)
         return values
 
@@ -170,9 +184,9 @@ class ArmClient(RosClient):
             got = self.get_parameters('decoupler', ['model.limits.lower',
                                                     'model.limits.upper'], timeout)
             lower, upper = got['model.limits.lower'], got['model.limits.upper']
-            if joints and lower is not None and upper is not None:
-                self._decoupler_limits = dict(zip(joints, zip(lower, upper)))
-        return self._decoupler_limits
+            self._decoupler_limits = dict(zip(joints, zip(lower, upper))) \
+                if joints and lower is not None and upper is not None else {}
+        return self._decoupler_limits or None
 
     def _check_limits(self, values, timeout):
         limits = self.decoupler_limits(timeout) or {}

@@ -339,10 +339,10 @@ def main(argv=None):
             return 1
         if args.record:
             from .recording import BagRecorder, suite_inputs
+            report(f'recording into {args.record}')
             recorder = BagRecorder(nodes[0], args.record, on_subscribed=lambda topics, t: report(
                 f'recording {", ".join(topics)} (from +{t:.1f} s)'),
                 inputs=suite_inputs(namespace))
-            report(f'recording into {args.record}')
         client.on_spin = supervise
         signals.defer = True                  # callbacks run from here on
         if layout == 'single':

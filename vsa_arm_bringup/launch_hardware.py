@@ -73,9 +73,14 @@ def bridge_param(text):
     return name, yaml.safe_load(value)
 
 
+def _as_float(value):
+    return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
+
+
 def bridge_overrides(pairs):
-    """({name: value} of --bridge-param, an integer given for a double as a float), or
-    ValueError naming an unknown parameter or a value its schema refuses."""
+    """({name: value} of --bridge-param, integers given for doubles as floats), or
+    ValueError naming an unknown parameter or a value its own range or type refuses
+    (checks across parameters are the node's, at its start)."""
     from vsa_arm_hw.params import BRIDGE_SCHEMA
     out = {}
     for name, value in pairs:
@@ -83,8 +88,10 @@ def bridge_overrides(pairs):
             raise ValueError(f'--bridge-param {name}: hardware_bridge has no such parameter '
                              '(docs/parameters.md, hardware_bridge)')
         param = BRIDGE_SCHEMA[name]
-        if param.type == 'double' and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+        if param.type == 'double':
+            value = _as_float(value)
+        elif param.type == 'double_array' and isinstance(value, list):
+            value = [_as_float(v) for v in value]
         problem = param.problem(value)
         if problem:
             raise ValueError(f'--bridge-param {problem}')

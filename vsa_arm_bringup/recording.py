@@ -58,9 +58,9 @@ SUITE_INPUTS = {'joint_setpoint': 'sensor_msgs/msg/JointState',
 
 
 def suite_inputs(namespace) -> dict:
-    """{full topic: type} of SUITE_INPUTS in ``namespace``."""
-    return {f'{namespace.rstrip("/")}/{topic}': msgtype
-            for topic, msgtype in SUITE_INPUTS.items()}
+    """{full topic: type} of SUITE_INPUTS in ``namespace`` (resolved as a node would)."""
+    from .names import resolve_topic
+    return {resolve_topic(topic, namespace): msgtype for topic, msgtype in SUITE_INPUTS.items()}
 
 
 _STOP = object()
@@ -165,7 +165,9 @@ class BagRecorder:
     it has just subscribed to and the time since the recorder started [s].
     inputs: {full topic: type} subscribed at once, before any publisher is seen
     (reliable, as the suite's clients publish), so a publisher that lives a moment
-    (a CLI command) is recorded too; a recorded topic among them only.
+    (a CLI command) is recorded too; a recorded topic among them only. Once
+    publishers show, such a subscription takes their QoS as any other does (best
+    effort unless all of them are reliable).
     """
 
     def __init__(self, node, path=None, topics=None, exclude=DEFAULT_EXCLUDE, storage='mcap',
@@ -183,6 +185,7 @@ class BagRecorder:
         self.lost = {}                       # topic -> messages DDS reported lost
         ready = [topic for topic, msgtype in (inputs or {}).items()
                  if self._recorded(topic) and self._subscribe(topic, msgtype)]
+        self._unmatched = set(ready)         # subscribed before any publisher was seen
         if ready and on_subscribed is not None:
             on_subscribed(ready, 0.0)
         self.discover()
@@ -198,6 +201,16 @@ class BagRecorder:
         """Subscribe to the recorded topics that have appeared since the last look."""
         from .ros_client import matching_qos
         new = []
+        for topic in list(self._unmatched):  # publishers seen: take their QoS, as below
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            self._unmatched.discard(topic)
+            want = matching_qos(infos, self.depth)
+            sub, msgtype = self.subscriptions[topic]
+            if sub.qos_profile.reliability != want.reliability:   # e.g. best-effort ones
+                self.node.destroy_subscription(sub)
+                self._subscribe(topic, msgtype, want)
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subscriptions or not self._recorded(topic) or len(types) != 1:
                 continue

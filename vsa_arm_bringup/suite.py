@@ -24,6 +24,7 @@ them per step (a /clock subscription is a callback per step, even for an
 idle node); any other node gets use_sim_time.
 """
 
+import copy
 from dataclasses import dataclass, field, replace
 import importlib
 import sys
@@ -146,7 +147,7 @@ def nested(values: dict) -> dict:
                 raise ValueError(f'parameter {name!r}: {group!r} is a parameter too')
         if isinstance(level.get(leaf), dict):
             raise ValueError(f'parameter {name!r} is also a group of parameters')
-        level[leaf] = value
+        level[leaf] = copy.deepcopy(value)      # never a caller's dict to fill in
     return out
 
 

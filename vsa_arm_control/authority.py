@@ -108,7 +108,7 @@ def writer_problem(topic, writers, own=None, expected=None):
                         f'{", ".join(sorted(names))}')
     if not problems:
         return None
-    if len(set(names)) < len(names):     # one node name twice
+    if own is None and len(names) > most and len(set(names)) < len(names):   # a name twice
         problems.append('a node name seen twice is a restarted process\'s old endpoints '
                         'until discovery drops them, or a second suite')
     return f'{topic}: ' + '; '.join(problems) + (

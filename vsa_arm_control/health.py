@@ -10,7 +10,8 @@
 Cycles: a cycle later than ``(1 + late_tolerance)`` nominal periods after the
 previous one is *late*; a gap of n periods (rounded) also counts n - 1
 *missed* cycles, the cycles that did not happen (``pause()``: a loop that
-stops on purpose, its next cycle judged afresh). The achieved rate, late and
+stops on purpose; its next cycle is judged afresh and opens a new window).
+The achieved rate, late and
 missed cycles are counted over a window that ``report(..., new_window=True)``
 closes (the node reports once a second), and in totals since the start.
 Without a nominal rate (a lockstep plant: as fast as it can) only the
@@ -88,6 +89,7 @@ class LoopHealth:
         self.last_input = {name: None for name in self.inputs}
         self.fault = ''                  # set by the node: a condition that is an ERROR
         self.idle = ''                   # why the loop does not run on purpose (pause)
+        self._resume = False             # the next cycle ends a pause: a new window
         self.cycles = self.late = self.missed = 0         # totals
         self._last_cycle = None
         self._window_start = None
@@ -101,6 +103,9 @@ class LoopHealth:
         """One loop cycle at ``t`` [s]."""
         last, self._last_cycle = self._last_cycle, t
         self.idle = ''
+        if self._resume:                 # the idle time is no part of the achieved rate
+            self._resume = False
+            self._window, self._window_start = [0, 0, 0], t
         self.cycles += 1
         window = self._window
         window[0] += 1
@@ -122,6 +127,7 @@ class LoopHealth:
         next cycle): the gap to that cycle is neither late nor missed."""
         self._last_cycle = None
         self.idle = reason
+        self._resume = True
 
     def set_timeout(self, name, timeout):
         """A new timeout [s] for input ``name`` (a parameter changed)."""

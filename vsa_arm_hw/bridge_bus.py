@@ -28,7 +28,8 @@ def open_failure(interface, channel, bitrate, exc) -> str:
     if interface == 'socketcan':
         text += (f'; is {channel} there and up (ip link set {channel} up type can bitrate '
                  f'{bitrate})?')
-    return text + ' Retry: vsa_arm lifecycle hardware_bridge configure'
+    return text + ('' if text.endswith('?') else '.') + \
+        ' Retry: vsa_arm lifecycle hardware_bridge configure'
 
 
 class ConfigureError(RuntimeError):

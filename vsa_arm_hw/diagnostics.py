@@ -30,8 +30,9 @@ def _percentile(values, p):
 def entries(core, stats, now, name='hardware_bridge'):
     c = core.config
     lat = list(stats.latencies)[-1000:]
-    # Stale inputs (their sender stalled: the launcher's stall rule) only while the drives
-    # follow commands: a latched trip or ~/halt holds them on purpose, the suite runs on.
+    # Stale inputs named only while the drives follow commands (WARN): a latched trip or
+    # ~/halt holds them on purpose; named at its ERROR level, the launcher's stall rule
+    # would stop the suite for it.
     holding = [d.motor for d in core.drives if core.enabled and not core.trip and d.holding]
     late = [d.motor for d in core.drives if core.enabled and d.late and not d.holding]
     ages = {}

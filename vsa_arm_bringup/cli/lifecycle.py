@@ -31,8 +31,11 @@ def not_lifecycle(arm, node):
     if node not in arm.node_names():
         return False
     namespace, _, name = node.rpartition('/')
-    services = {s for s, _ in arm.node.get_service_names_and_types_by_node(name,
-                                                                           namespace or '/')}
+    try:
+        services = {s for s, _ in arm.node.get_service_names_and_types_by_node(
+            name, namespace or '/')}
+    except Exception:  # noqa: BLE001 - the node left meanwhile (NodeNameNonExistentError)
+        return False
     return bool(services) and f'{node}/get_state' not in services
 
 
