@@ -7,7 +7,8 @@
   /clock per plant step;
 * ended by SIGTERM, ``vsa_arm scenario --record`` (headless and --ros, the
   latter's lockstep stamps are plant steps) exits 143 and leaves a bag that
-  opens, whose joint_states are every step from the first to the last;
+  opens, whose joint_states are every step from the first to the last; its
+  SIGTERM gets through a node's ``except Exception`` (a malformed-message check);
 * BagRecorder: ``close()`` records every message waiting in its subscriptions
   (a backlog on 25 topics, nothing spun); ``on_subscribed`` hears of each new
   subscription; ``summary()`` counts the bag and names the expected nodes it
@@ -263,6 +264,23 @@ class Lines:
     def text(self):
         self._thread.join(WAIT)
         return ''.join(self.lines)
+
+
+def test_a_sigterm_during_a_malformed_message_check_still_ends_the_scenario(monkeypatch):
+    # The nodes turn any Exception of a deserialization into a refusal and go on
+    # (ros_common.read_float_array); the scenario's SIGTERM must get through one.
+    from vsa_arm_bringup.cli import scenario as scenario_cli
+    from vsa_arm_control.ros_common import read_float_array
+    monkeypatch.setattr(scenario_cli, '_TERMINATED', [])
+    previous = signal.signal(signal.SIGTERM, scenario_cli._on_sigterm)
+    try:
+        with pytest.raises(scenario_cli.Terminated):
+            monkeypatch.setattr('vsa_arm_control.ros_common.deserialize_message',
+                                lambda raw, cls: os.kill(os.getpid(), signal.SIGTERM))
+            read_float_array(b'')
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert scenario_cli._TERMINATED == [True]
 
 
 def test_launcher_recording_survives_sigterm(tmp_path):

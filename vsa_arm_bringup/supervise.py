@@ -47,8 +47,9 @@ def report(message):
     print(f'{start}[vsa_arm_launch] {message}', file=sys.stderr, flush=True)
 
 
-class Stop(Exception):
-    """Raised by StopSignals to leave the launcher's loop."""
+class Stop(BaseException):
+    """Raised by StopSignals to leave the launcher's loop (not an Exception: no
+    ``except Exception`` on its way takes it for an error)."""
 
 
 class StopSignals:

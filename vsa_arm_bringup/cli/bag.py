@@ -149,7 +149,7 @@ def add_record_arguments(p):
                    help='stop after this many seconds (0 = until Ctrl-C or SIGTERM)')
 
 
-class _Stop(Exception):
+class _Stop(BaseException):    # not an Exception: nothing on its way takes it for an error
     pass
 
 

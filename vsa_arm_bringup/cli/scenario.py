@@ -34,8 +34,10 @@ def add_arguments(p):
                    'installed config/vsa_arm.yaml)')
 
 
-class Terminated(Exception):
-    """SIGTERM: leave the run so that recordings are closed (finally blocks)."""
+class Terminated(BaseException):
+    """SIGTERM: leave the run so that recordings are closed (finally blocks). Not an
+    Exception, like KeyboardInterrupt: no ``except Exception`` on its way (a malformed-
+    message check around a deserialization) may take it for an error and go on."""
 
 
 _TERMINATED = []
@@ -83,12 +85,14 @@ def main(args):
     try:
         for module in modules:
             results = run_scenario(module, mode, args.quick, args.record, **options)
+            if _TERMINATED:                  # taken somewhere and not re-raised
+                raise Terminated()
             paths = write_outputs(module, results, args.output_dir, mode, args.quick,
                                   plot=not args.no_plot)
             print(f'{module.NAME} ({module.FIGURE}, {mode}): '
                   + ', '.join(str(p) for p in paths.values()))
             print('\n'.join(headlines(module, result_document(module, results, mode))))
-    except Exception:
+    except (Terminated, Exception):
         # Raised in a callback that rclpy called from C++ (a message being built),
         # Terminated reaches here wrapped in another exception: the flag tells.
         if not _TERMINATED:
