@@ -89,7 +89,6 @@ class LoopHealth:
         self.last_input = {name: None for name in self.inputs}
         self.fault = ''                  # set by the node: a condition that is an ERROR
         self.idle = ''                   # why the loop does not run on purpose (pause)
-        self._resume = False             # the next cycle ends a pause: a new window
         self.cycles = self.late = self.missed = 0         # totals
         self._last_cycle = None
         self._window_start = None
@@ -102,9 +101,8 @@ class LoopHealth:
     def cycle(self, t):
         """One loop cycle at ``t`` [s]."""
         last, self._last_cycle = self._last_cycle, t
-        self.idle = ''
-        if self._resume:                 # the idle time is no part of the achieved rate
-            self._resume = False
+        if self.idle:                    # the first cycle after a pause: no gap, and the
+            self.idle, last = '', None   # idle time no part of the achieved rate
             self._window, self._window_start = [0, 0, 0], t
         self.cycles += 1
         window = self._window
@@ -123,11 +121,11 @@ class LoopHealth:
                 window[2] += missed
 
     def pause(self, reason):
-        """The loop stops on purpose (an idle node; ``reason`` is the OK message until the
-        next cycle): the gap to that cycle is neither late nor missed."""
-        self._last_cycle = None
+        """The loop stops on purpose (an idle node; ``reason``, not empty, is the OK message
+        until the next cycle): the gap to that cycle is neither late nor missed."""
+        if not reason:
+            raise ValueError('pause: give the reason')
         self.idle = reason
-        self._resume = True
 
     def set_timeout(self, name, timeout):
         """A new timeout [s] for input ``name`` (a parameter changed)."""
