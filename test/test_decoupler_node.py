@@ -263,19 +263,13 @@ def test_read_only_joints_cannot_change(ros):
     assert not result.successful
 
 
-def statuses(probe, name):
-    """The DiagnosticStatus entries of node ``name`` received on /diagnostics so far."""
-    arrays = probe.messages.get('/diagnostics', [])
-    return [s for a in arrays for s in a.status if s.name == name]
-
-
 def test_diagnostics_report_the_rate_and_name_stale_joint_states(ros):
     bench = Bench(ros, overrides=overrides({'joint_states_timeout': 0.05}))
     bench.probe.listen('/diagnostics', DiagnosticArray)
     # one state only: it goes stale after 50 ms, and the node says so (ERROR, named)
 
     def stale():
-        return [s for s in statuses(bench.probe, NODE) if s.level == DiagnosticStatus.ERROR]
+        return [s for s in bench.probe.statuses(NODE) if s.level == DiagnosticStatus.ERROR]
     found = ros.spin_until(stale, timeout=10.0)
     assert found and 'joint_states stale' in found[-1].message
     values = {kv.key: kv.value for kv in found[-1].values}
@@ -285,7 +279,7 @@ def test_diagnostics_report_the_rate_and_name_stale_joint_states(ros):
     assert values['pid'] == str(os.getpid())        # the launcher tells processes apart
     # states flowing again: back to OK, reported at once (not only once a second)
     timer = bench.probe.create_timer(0.005, bench.publish_state)
-    assert ros.spin_until(lambda: statuses(bench.probe, NODE)[-1].level == DiagnosticStatus.OK,
+    assert ros.spin_until(lambda: bench.probe.statuses(NODE)[-1].level == DiagnosticStatus.OK,
                           timeout=10.0)
     timer.cancel()
 

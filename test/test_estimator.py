@@ -178,11 +178,11 @@ def test_the_quick_input_check_agrees_with_checked_joint_state(names, position, 
 def test_the_node_reports_idle_then_its_update_rate_on_diagnostics(ros):
     node = ros.add(EstimatorNode, namespace='/vsa_arm')
     probe = ros.probe()
-    reports = probe.listen('/diagnostics', DiagnosticArray)
+    probe.listen('/diagnostics', DiagnosticArray)
     name = node.get_fully_qualified_name()
 
     def latest():
-        found = [s for a in reports for s in a.status if s.name == name]
+        found = probe.statuses(name)
         return (found[-1], {kv.key: kv.value for kv in found[-1].values}) if found else None
     assert ros.spin_until(latest, timeout=10.0)
     status, values = latest()

@@ -134,8 +134,7 @@ def test_the_documented_drive_sim_and_bridge_commands_reach_active(ros):
                                      'watchdog.max_missed_cycles'])
         assert bridge == {'autostart': 'activate', 'bus.interface': 'udp_multicast',
                           'bus.channel': '239.74.163.2',
-                          'watchdog.max_missed_cycles': CI_TIMING.get(
-                              'watchdog.max_missed_cycles', 125)}
+                          'watchdog.max_missed_cycles': CI_TIMING['watchdog.max_missed_cycles']}
     finally:
         for proc in reversed(procs):
             if proc.poll() is None:

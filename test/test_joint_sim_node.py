@@ -290,7 +290,7 @@ def test_divergence_stops_the_plant_until_reset(ros):
     assert 'plant stopped' in node.fault
     assert ros.spin_until(lambda: any(s.level == DiagnosticStatus.ERROR and
                                       s.message.startswith('plant stopped')
-                                      for s in sim_statuses(probe)), 10.0)
+                                      for s in probe.statuses(FQN)), 10.0)
     n = len(got['joint_states'])
     assert ros.spin_until(lambda: len(got['joint_states']) > n + 10, 10.0)   # still publishing
     for msg in list(got['joint_states'])[-5:]:
@@ -434,10 +434,6 @@ def test_a_command_answering_no_recent_state_is_refused_and_counted(ros):
                                            'elbow_m2': 0}
 
 
-def sim_statuses(probe):
-    return [s for a in probe.messages.get('/diagnostics', []) for s in a.status if s.name == FQN]
-
-
 def test_a_command_answering_an_old_state_is_ignored_and_ages_are_diagnosed(ros):
     node = start(ros, motor_command_timeout=0.2)          # 100 states at 500 Hz
     probe = ros.probe()
@@ -448,7 +444,7 @@ def test_a_command_answering_an_old_state_is_ignored_and_ages_are_diagnosed(ros)
     ros.wait_for_subscribers(pub)
     assert ros.spin_until(lambda: len(got['motor_states']) > 200, 20.0)
     assert ros.spin_until(lambda: any(s.level == DiagnosticStatus.WARN and 'waiting for '
-                                      'shoulder_m1' in s.message for s in sim_statuses(probe)))
+                                      'shoulder_m1' in s.message for s in probe.statuses(FQN)))
     old = got['motor_states'][-160].header.stamp                # 160 states ago: stale
     pub.publish(joint_state(['shoulder_m1'], effort=[2.0], stamp=old))
     assert ros.spin_until(lambda: any('answers none' in m.msg for m in logs))
@@ -457,7 +453,7 @@ def test_a_command_answering_an_old_state_is_ignored_and_ages_are_diagnosed(ros)
     pub.publish(joint_state(['shoulder_m1'], effort=[2.0], stamp=fresh))
     assert ros.spin_until(lambda: list(probe.latest('motor_states').effort)[0] == 2.0)
     # no further command: after 0.2 s of simulated time it is stale, and named
-    errors = ros.spin_until(lambda: [s for s in sim_statuses(probe)
+    errors = ros.spin_until(lambda: [s for s in probe.statuses(FQN)
                                      if s.level == DiagnosticStatus.ERROR], 20.0)
     assert errors and 'shoulder_m1 stale' in errors[-1].message
     values = {kv.key: kv.value for kv in errors[-1].values}

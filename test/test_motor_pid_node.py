@@ -307,10 +307,10 @@ def test_motor_parameter_is_read_only(ros):
 
 def test_diagnostics_count_answers_and_name_a_stale_state(ros):
     rig = Rig(ros, motor_state_timeout=0.05)
-    diagnostics = rig.probe.listen('/diagnostics', DiagnosticArray)
+    rig.probe.listen('/diagnostics', DiagnosticArray)
 
     def mine():
-        return [s for a in diagnostics for s in a.status if s.name == NODE]
+        return rig.probe.statuses(NODE)
     rig.send_setpoint(0.01)
     for _ in range(5):
         rig.send_state(0.009, 0.0)

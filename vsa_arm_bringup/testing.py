@@ -103,6 +103,12 @@ class Probe(Node):
         msgs = self.messages.get(topic) or []
         return msgs[-1] if msgs else None
 
+    def statuses(self, name):
+        """The DiagnosticStatus entries named ``name`` (a node's fully qualified name)
+        received so far on /diagnostics (``listen('/diagnostics', DiagnosticArray)``)."""
+        return [s for a in self.messages.get('/diagnostics', []) for s in a.status
+                if s.name == name]
+
     def publisher(self, topic, msg_type):
         if topic not in self._pubs:
             self._pubs[topic] = self.create_publisher(msg_type, topic, 10)
