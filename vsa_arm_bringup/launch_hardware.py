@@ -64,39 +64,32 @@ def add_arguments(parser):
 
 
 def bridge_param(text):
-    """'NAME:=VALUE' -> (NAME, VALUE parsed as YAML, as ros2 run's -p does)."""
+    """'NAME:=VALUE' -> (NAME, VALUE parsed as YAML, as ros2 run's -p does), checked
+    against the bridge's schema: an unknown name or a value outside the parameter's own
+    range or type is a usage error (checks across parameters are the node's, at its
+    start); integers given for doubles become doubles."""
     import argparse
     import yaml
+    from vsa_arm_hw.params import BRIDGE_SCHEMA
     name, sep, value = text.partition(':=')
     if not (sep and name):
         raise argparse.ArgumentTypeError(f'{text!r}: expected NAME:=VALUE')
-    return name, yaml.safe_load(value)
+    if name not in BRIDGE_SCHEMA:
+        raise argparse.ArgumentTypeError(f'{name}: hardware_bridge has no such parameter '
+                                         '(docs/parameters.md, hardware_bridge)')
+    param, value = BRIDGE_SCHEMA[name], yaml.safe_load(value)
+    if param.type == 'double':
+        value = _as_float(value)
+    elif param.type == 'double_array' and isinstance(value, list):
+        value = [_as_float(v) for v in value]
+    problem = param.problem(value)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return name, value
 
 
 def _as_float(value):
     return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
-
-
-def bridge_overrides(pairs):
-    """({name: value} of --bridge-param, integers given for doubles as floats), or
-    ValueError naming an unknown parameter or a value its own range or type refuses
-    (checks across parameters are the node's, at its start)."""
-    from vsa_arm_hw.params import BRIDGE_SCHEMA
-    out = {}
-    for name, value in pairs:
-        if name not in BRIDGE_SCHEMA:
-            raise ValueError(f'--bridge-param {name}: hardware_bridge has no such parameter '
-                             '(docs/parameters.md, hardware_bridge)')
-        param = BRIDGE_SCHEMA[name]
-        if param.type == 'double':
-            value = _as_float(value)
-        elif param.type == 'double_array' and isinstance(value, list):
-            value = [_as_float(v) for v in value]
-        problem = param.problem(value)
-        if problem:
-            raise ValueError(f'--bridge-param {problem}')
-        out[name] = value
-    return out
 
 
 def check_arguments(args):
@@ -115,10 +108,6 @@ def check_arguments(args):
         return '--lockstep runs on the simulator\'s clock: not with --hardware'
     if args.simulated_drives and (args.can_interface or args.can_channel or args.can_bitrate):
         return '--can-* choose the rig\'s bus: not with --simulated-drives'
-    try:
-        bridge_overrides(args.bridge_param)
-    except ValueError as err:
-        return str(err)
     return None
 
 
@@ -142,7 +131,7 @@ def hardware_specs(args, layout, domain_id):
                            activate=True if args.activate else None,
                            interface=args.can_interface, channel=args.can_channel,
                            bitrate=args.can_bitrate, domain_id=domain_id)
-    given = bridge_overrides(args.bridge_param)
+    given = dict(args.bridge_param)
     bus = {}
     if args.simulated_drives and layout == 'single':     # one process: no sockets needed
         bus = {'bus.interface': 'virtual', 'bus.channel': f'vsa_arm_{uuid.uuid4().hex}',
