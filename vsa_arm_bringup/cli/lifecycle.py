@@ -42,19 +42,18 @@ def not_lifecycle(arm, node):
 def main(args):
     with client(args) as arm:
         node = arm.resolve_node(args.node)
+        request = ChangeState.Request()
         try:
-            now = state(arm, node).label
+            if args.transition is None:
+                print(state(arm, node).label)
+                return 0
+            request.transition.id = TRANSITIONS[args.transition]
+            response = arm.call(ChangeState, f'{node}/change_state', request, node=node)
         except ArmError:
             if not_lifecycle(arm, node):       # judged once its services had time to show
                 raise CliError(f'{node} is not a lifecycle node (no {node}/get_state '
                                'service)') from None
             raise
-        if args.transition is None:
-            print(now)
-            return 0
-        request = ChangeState.Request()
-        request.transition.id = TRANSITIONS[args.transition]
-        response = arm.call(ChangeState, f'{node}/change_state', request, node=node)
         now = state(arm, node).label
         if not response.success:
             raise CliError(f'{node}: transition {args.transition} refused or failed; '
